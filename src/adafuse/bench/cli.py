@@ -1,0 +1,34 @@
+"""``adafuse bench NAME [--json]``: each benchmark is a module ``adafuse.bench.NAME`` with ``run(args) -> dict``.
+
+Timings on a shared machine are only meaningful as ratios measured in the same run, so every benchmark reports
+its fast path, its reference path and their ratio together.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+
+BENCHMARKS = {
+    "triangulation": "DLT and RANSAC triangulation throughput and accuracy (vs aniposelib when importable)",
+    "fusion": "fast epipolar line-max vs the reference definition; full fusion forward",
+    "generate": "synthetic dataset generation speed and occluded fraction",
+    "backbone": "SimpleBaseline and pretrained BlazePose per-view inference time",
+}
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("name", choices=sorted(BENCHMARKS), help="; ".join(f"{k}: {v}" for k, v in BENCHMARKS.items()))
+    parser.add_argument("--json", action="store_true", help="print one JSON object of figures")
+    parser.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def main(args: argparse.Namespace) -> int:
+    result = importlib.import_module(f"adafuse.bench.{args.name}").run(args)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(json.dumps(result, indent=2))
+    return 0

@@ -14,4 +14,10 @@ Subpackages, in pipeline order:
 - ``adafuse.config``: every config default, as frozen dataclasses.
 """
 
+import os as _os
+
+# OpenMP's busy-waiting makes torch's multi-threaded CPU kernels collapse on a loaded machine (measured: one DLT call
+# 0.25 s idle, 5-41 s at load 10 on 2 cores). Passive waiting must be set before torch is imported; users can override.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 __version__ = "0.1.0"

@@ -1,0 +1,87 @@
+"""Defaults of ``adafuse infer`` (3D poses from your own calibrated cameras)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Temporal post-processing of the 3D joints (after triangulation, per joint coordinate).
+
+    type: ``"none"`` or ``"butterworth"`` (zero-lag, as Pose2Sim: order/2 forwards and backwards).
+    order: even order of the zero-lag filter (Pose2Sim: 4).
+    cutoff_hz: cut-off frequency (Pose2Sim: 6 Hz).
+    interp_max_gap: missing runs up to this many frames are interpolated first (0: none; Pose2Sim: 10).
+    interp_kind: ``"cubic"`` (Pose2Sim's default) or ``"linear"``.
+    """
+
+    type: str = "none"
+    order: int = 4
+    cutoff_hz: float = 6.0
+    interp_max_gap: int = 10
+    interp_kind: str = "cubic"
+
+
+@dataclass(frozen=True)
+class InferConfig:
+    """Settings of one inference run.
+
+    method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
+        ``heuristicfuse``, ``nofuse`` or ``ransac`` (NoFuse heatmaps, RANSAC triangulation).
+    skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
+        HALPE_26, COCO_17, BLAZEPOSE, OCCLUSION_PERSON).
+    person: how one person is chosen per view when several are detected: ``multiview`` (the combination across
+        views that triangulates with the lowest reprojection error, as Pose2Sim associates), ``largest``,
+        ``confident`` or ``previous`` (closest to the projection of the previous frame's 3D pose).
+    association_max_px: in ``multiview``, a view whose chosen person reprojects worse than this (median over
+        joints) is left out of that frame.
+    min_confidence: detections below it are treated as missing (Pose2Sim: 0.3).
+    heatmap_size: (width, height) of the heatmaps rendered from keypoints (the fusion weight net was trained
+        at 64 x 64, sigma 2).
+    sigma: Gaussian width of rendered heatmaps, heatmap pixels.
+    box_padding: person boxes are enlarged by this factor before the heatmap crop.
+    batch_size: frames per fusion call.
+    fps: frame rate; None: from the videos, else 30 (say it with ``--fps`` for keypoints).
+    triangulation_weights: ``confidence`` (the fused heatmap peak, zero where not usable; weighted DLT as
+        Pose2Sim) or ``usable`` (0/1, the official AdaFuse rule).
+    ransac_threshold_px: inlier threshold of the RANSAC method, image pixels.
+    world_up: up axis of the calibration's world (``z`` for Qualisys/Pose2Sim labs, ``y``); TRC files are written
+        Y-up for OpenSim.
+    overlays: number of frames drawn per camera (reprojected skeleton over the image or a blank canvas).
+    overlay_video: also write one overlay video per camera (every frame).
+    plot: write the 3D plot.
+    frames: (first, last) frame numbers to process, inclusive; None: all.
+    weights: path of the AdaFuse weight-net checkpoint; None: the shipped one.
+    detector_every: in video/image mode, run the person detector on every N-th frame and whenever tracking from
+        the previous 3D pose is lost (0: only when lost).
+    device: torch device for the backbone and fusion.
+    seed: RANSAC sampling seed.
+    """
+
+    method: str = "auto"
+    skeleton: str = "auto"
+    person: str = "multiview"
+    association_max_px: float = 60.0
+    min_confidence: float = 0.3
+    heatmap_size: tuple[int, int] = (64, 64)
+    sigma: float = 2.0
+    box_padding: float = 1.25
+    batch_size: int = 8
+    fps: float | None = None
+    triangulation_weights: str = "confidence"
+    ransac_threshold_px: float = 20.0
+    world_up: str = "z"
+    overlays: int = 4
+    overlay_video: bool = False
+    plot: bool = True
+    frames: tuple[int, int] | None = None
+    weights: str | None = None
+    detector_every: int = 0
+    device: str = "cpu"
+    seed: int = 0
+    filter: FilterConfig = field(default_factory=FilterConfig)
+
+
+METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
+PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")

@@ -1,0 +1,71 @@
+"""``adafuse infer``: 3D poses from your own calibrated cameras (videos, images or 2D keypoints).
+
+Examples::
+
+    # OpenPose / Pose2Sim detections you already have (one JSON folder per camera)
+    adafuse infer --calib Calib.qca.txt --keypoints pose/cam01_json pose/cam02_json ... --out out --fps 60
+    # a folder with one sub-folder per camera works too, and --filter butterworth smooths as Pose2Sim does
+    adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --filter butterworth
+    # videos with the pretrained backbone
+    adafuse infer --calib calib.toml --videos cam01.mp4 cam02.mp4 cam03.mp4 cam04.mp4 --out out
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from adafuse.config.infer import METHODS, PERSON_SELECTIONS
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = __doc__.split("Examples::", 1)[1]
+    parser.add_argument("--calib", required=True, help="calibration file (Pose2Sim/anipose TOML, Qualisys .qca.txt, ...)")
+    src = parser.add_argument_group("inputs (one of them; --videos may go with --keypoints as overlay background)")
+    src.add_argument("--keypoints", nargs="+", metavar="DIR_OR_NPY",
+                     help="OpenPose JSON folders (one per camera, or one folder of per-camera folders) or .npy/.npz")
+    src.add_argument("--videos", nargs="+", metavar="VIDEO", help="one video per camera, synchronised")
+    src.add_argument("--images", metavar="DIR", help="folder with one sub-folder of images per camera")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--config", help="TOML/YAML file with InferConfig keys (flags override it)")
+    parser.add_argument("--method", choices=METHODS, help="fusion method (default auto: adafuse if its weights are "
+                        "available, else scorefuse)")
+    parser.add_argument("--weights", help="AdaFuse weight-net checkpoint")
+    parser.add_argument("--skeleton", help="skeleton of the keypoints: auto (default), BODY_25, BODY_25B, HALPE_26, "
+                        "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")
+    parser.add_argument("--person", choices=PERSON_SELECTIONS, help="person selection when several are detected")
+    parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
+    parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
+    parser.add_argument("--frames", nargs=2, type=int, metavar=("FIRST", "LAST"), help="frame range, inclusive")
+    parser.add_argument("--filter", choices=("none", "butterworth"), help="temporal filter (default none)")
+    parser.add_argument("--cutoff", type=float, help="Butterworth cut-off in Hz (6)")
+    parser.add_argument("--interp-gap", dest="interp_gap", type=int, help="interpolate gaps up to N frames (10)")
+    parser.add_argument("--triangulation-weights", dest="triangulation_weights", choices=("confidence", "usable"))
+    parser.add_argument("--ransac-threshold", dest="ransac_threshold_px", type=float, help="RANSAC inlier px (20)")
+    parser.add_argument("--world-up", dest="world_up", choices=("z", "y"), help="up axis of the calibration (z)")
+    parser.add_argument("--heatmap-size", dest="heatmap_size", type=int, help="heatmap side for keypoints (64)")
+    parser.add_argument("--batch-size", dest="batch_size", type=int, help="frames per fusion call (8)")
+    parser.add_argument("--overlays", type=int, help="overlay images per camera (4; 0: none)")
+    parser.add_argument("--overlay-video", dest="overlay_video", action="store_true", help="an overlay video per camera")
+    parser.add_argument("--no-plot", dest="no_plot", action="store_true", help="skip the 3D plot")
+    parser.add_argument("--detector-every", dest="detector_every", type=int, help="re-detect persons every N frames")
+    parser.add_argument("--device", help="torch device (cpu)")
+    parser.add_argument("--seed", type=int, help="RANSAC seed")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def main(args: argparse.Namespace) -> int:
+    from adafuse.infer.pipeline import config_from_args, format_summary, run_inference
+
+    inputs, cfg = config_from_args(args)
+    result = run_inference(inputs, cfg, progress=not args.quiet and not args.json)
+    if args.json:
+        print(json.dumps(result.summary, default=str))
+    else:
+        print(format_summary(result.summary))
+        print("outputs: " + ", ".join(f"{k} {v}" for k, v in result.outputs.items()))
+    sys.stdout.flush()
+    return 0

@@ -1,0 +1,38 @@
+import json
+
+import pytest
+
+from adafuse.cli import main
+
+fusion = pytest.importorskip("adafuse.fusion")
+if not hasattr(fusion, "fuse"):
+    pytest.skip("adafuse.fusion.fuse is not available yet", allow_module_level=True)
+
+from infer_rig import build_rig  # noqa: E402
+
+
+def test_infer_cli_json(tmp_path, capsys):
+    rig = build_rig(tmp_path, frames=4)
+    out = tmp_path / "out"
+    rc = main(["infer", "--calib", str(rig.calib), "--keypoints", str(rig.pose_dir), "--out", str(out),
+               "--method", "scorefuse", "--fps", "60", "--overlays", "0", "--no-plot", "--json",
+               "--filter", "butterworth"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["frames"] == 4 and summary["method"] == "scorefuse"
+    assert summary["config"]["filter"]["type"] == "butterworth"
+    assert (out / "joints3d.trc").is_file() and not (out / "plot3d.png").exists()
+
+
+def test_infer_cli_errors_are_one_line(tmp_path, capsys):
+    rig = build_rig(tmp_path, frames=2)
+    rc = main(["infer", "--calib", str(rig.calib), "--keypoints", str(tmp_path / "missing"), "--out", str(tmp_path)])
+    assert rc == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not found" in err[0]
+
+
+def test_infer_help(capsys):
+    with pytest.raises(SystemExit):
+        main(["infer", "--help"])
+    assert "--keypoints" in capsys.readouterr().out

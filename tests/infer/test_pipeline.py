@@ -1,0 +1,169 @@
+import json
+
+import numpy as np
+import pytest
+
+from adafuse.config.infer import FilterConfig, InferConfig
+from adafuse.errors import AdafuseError
+
+fusion = pytest.importorskip("adafuse.fusion")
+if not hasattr(fusion, "fuse"):
+    pytest.skip("adafuse.fusion.fuse is not available yet", allow_module_level=True)
+
+from adafuse.infer.pipeline import InferenceInputs, match_cameras, run_inference  # noqa: E402
+
+from infer_rig import build_rig  # noqa: E402
+
+
+def _map3d(world):
+    """Our 15 joints in 3D: the keypoint mapping applied to the world points (derived joints = 3D means)."""
+    from adafuse.io.keypoints import mapping_matrix
+
+    return np.einsum("jk,tkc->tjc", mapping_matrix("BODY_25B"), world)
+
+
+def small_config(**kw):
+    base = dict(method="scorefuse", fps=30.0, overlays=1, plot=True, batch_size=4)
+    base.update(kw)
+    return InferConfig(**base)
+
+
+@pytest.mark.parametrize("method", ["nofuse", "scorefuse", "ransac"])
+def test_keypoints_mode_recovers_the_pose(tmp_path, method):
+    rig = build_rig(tmp_path, frames=6)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]), small_config(method=method),
+                        progress=False, log=lambda m: None)
+    gt = _map3d(rig.world)
+    err = np.linalg.norm(res.joints - gt, axis=-1)
+    assert res.valid.all()
+    assert np.median(err) < 0.01 and err.max() < 0.03, err.max()
+    assert res.used[:, 0].all()  # the distractor in camera 1 was not chosen, so camera 1 is used
+    assert res.n_views.min() >= 3
+    assert res.camera_names == ["cam_01", "cam_02", "cam_03", "cam_04"]
+    # small reprojection error against the input detections in every camera
+    for cam in res.summary["cameras"].values():
+        assert cam["median_px_to_input"] < 3.0
+
+
+def test_outputs_and_summary(tmp_path):
+    rig = build_rig(tmp_path, frames=8)
+    out = tmp_path / "out"
+    cfg = small_config(filter=FilterConfig(type="butterworth", cutoff_hz=5.0))
+    res = run_inference(InferenceInputs(rig.calib, out, [rig.pose_dir]), cfg, progress=False, log=lambda m: None)
+    for name in ("joints3d.json", "joints3d.npz", "joints3d.trc", "joints3d.c3d", "summary.json", "plot3d.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert len(list((out / "overlays").glob("*.jpg"))) == 4  # one frame, four cameras
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["cameras"]) == {"cam_01", "cam_02", "cam_03", "cam_04"}
+    assert summary["frames"] == 8 and summary["joints"]["rknee"]["mean_cameras"] == 4
+    with np.load(out / "joints3d.npz") as z:
+        np.testing.assert_allclose(z["joints_raw"], res.joints_raw)
+        assert z["joints"].shape == (8, 15, 3) and list(z["camera_names"]) == res.camera_names
+    doc = json.loads((out / "joints3d.json").read_text())
+    assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "root"
+
+
+def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
+    rig = build_rig(tmp_path, frames=6, dropout=(2, 1, 3))
+    msgs = []
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]), small_config(overlays=0),
+                        progress=False, log=msgs.append)
+    assert any("cam_03" in m and "no person" in m for m in msgs)
+    assert not res.used[1:4, 2].any() and res.used[0, 2].all()
+    assert res.valid.all()  # three cameras are still enough
+    gt = _map3d(rig.world)
+    assert np.linalg.norm(res.joints - gt, axis=-1).max() < 0.03
+
+
+def test_numpy_keypoints_and_frame_range(tmp_path):
+    rig = build_rig(tmp_path, frames=6, distractor_view=None)
+    np.save(tmp_path / "kp.npy", rig.keypoints)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [tmp_path / "kp.npy"]),
+                        small_config(method="nofuse", frames=(2, 4), overlays=0, plot=False, skeleton="BODY_25B"),
+                        progress=False, log=lambda m: None)
+    assert res.frames == [2, 3, 4]
+    assert np.linalg.norm(res.joints - _map3d(rig.world)[2:5], axis=-1).max() < 0.03
+
+
+def test_match_cameras():
+    assert match_cameras(["cam_01", "cam_02"], ["cam02_json", "cam01_json"]) == ([1, 0], "by camera number")
+    assert match_cameras(["a", "b"], ["b", "a"]) == ([1, 0], "by name")
+    assert match_cameras(["left", "right"], ["x", "y"])[1] == "by order"
+    with pytest.raises(AdafuseError, match="cannot match"):
+        match_cameras(["a", "b", "c"], ["x", "y"])
+
+
+def test_bad_inputs(tmp_path):
+    rig = build_rig(tmp_path, frames=2)
+    with pytest.raises(AdafuseError, match="method"):
+        run_inference(InferenceInputs(rig.calib, tmp_path / "o", [rig.pose_dir]), small_config(method="magic"),
+                      progress=False, log=lambda m: None)
+    with pytest.raises(AdafuseError, match="not found"):
+        run_inference(InferenceInputs(rig.calib, tmp_path / "o", [tmp_path / "nope"]), small_config(),
+                      progress=False, log=lambda m: None)
+
+
+def test_largest_person_rule_is_fooled_by_the_distractor(tmp_path):
+    rig = build_rig(tmp_path, frames=3)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                        small_config(method="nofuse", person="largest", overlays=0, plot=False),
+                        progress=False, log=lambda m: None)
+    # camera 1's larger detection is the other person: far from where the triangulated joints project
+    assert np.nanmedian(res.reprojection_error_input[:, 0]) > 50
+    assert np.nanmedian(res.reprojection_error_input[:, 1:]) < np.nanmedian(res.reprojection_error_input[:, 0])
+
+
+def test_config_file(tmp_path):
+    from adafuse.config.base import load_config
+    from adafuse.errors import ConfigError
+
+    p = tmp_path / "infer.toml"
+    p.write_text('method = "ransac"\nheatmap_size = [48, 48]\nframes = [0, 3]\n[filter]\ntype = "butterworth"\n'
+                 "cutoff_hz = 4.0\n")
+    cfg = load_config(p, InferConfig)
+    assert cfg.method == "ransac" and cfg.heatmap_size == (48, 48) and cfg.frames == (0, 3)
+    assert cfg.filter.type == "butterworth" and cfg.filter.cutoff_hz == 4.0 and cfg.filter.order == 4
+    p.write_text("metod = 'ransac'\n")
+    with pytest.raises(ConfigError, match="metod"):
+        load_config(p, InferConfig)
+
+
+def test_an_unreadable_camera_is_left_out(tmp_path):
+    rig = build_rig(tmp_path, frames=3)
+    folders = sorted(rig.pose_dir.iterdir())
+    for f in folders[3].glob("cam*.json"):
+        f.unlink()  # camera 4 has only Pose2Sim's empty del_ file left
+    msgs = []
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", folders), small_config(overlays=0, plot=False),
+                        progress=False, log=msgs.append)
+    assert res.camera_names == ["cam_01", "cam_02", "cam_03"]
+    assert any("cam04_json" in m and "left out" in m for m in msgs)
+    assert any("cam_04" in m and "no input" in m for m in msgs)
+    assert np.linalg.norm(res.joints - _map3d(rig.world)[:3], axis=-1).max() < 0.03
+
+
+def test_adafuse_with_a_weight_net_checkpoint(tmp_path):
+    """The adafuse path end to end with an untrained (seeded) weight net saved as `adafuse train fusion` does."""
+    import torch
+
+    from adafuse.config.base import config_to_dict
+    from adafuse.config.fusion import FusionConfig
+    from adafuse.fusion import WeightNet
+    from adafuse.train.checkpoint import save_atomic
+
+    torch.manual_seed(0)
+    fcfg = FusionConfig()
+    net = WeightNet(fcfg.weightnet)
+    ckpt = save_atomic({"kind": "adafuse-weight-net", "mode": "full", "weight_net": net.state_dict(),
+                        "fusion_config": config_to_dict(fcfg), "seed": 0}, tmp_path / "weight_net.pt")
+    rig = build_rig(tmp_path, frames=2)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                        small_config(method="adafuse", weights=str(ckpt), overlays=0, plot=False),
+                        progress=False, log=lambda m: None)
+    assert res.method == "adafuse" and res.valid.all()
+    # with exact, consistent detections every weighting gives nearly the same 3D joints
+    assert np.linalg.norm(res.joints - _map3d(rig.world)[:2], axis=-1).max() < 0.03
+    with pytest.raises(AdafuseError, match="not found"):
+        run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                      small_config(method="adafuse", weights=str(tmp_path / "none.pt")),
+                      progress=False, log=lambda m: None)

@@ -1,0 +1,97 @@
+import json
+from dataclasses import replace
+
+import pytest
+import torch
+
+from adafuse.config.train import CacheConfig, PseudoBackboneConfig
+from adafuse.errors import AdafuseError
+from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
+from adafuse.eval.pseudo import gt_noisy_heatmaps
+from adafuse.eval.synthetic import make_samples
+
+META = {"backbone": "gt-noisy", "data": "synthetic", "split": "val"}
+
+
+def test_build_load_roundtrip(tmp_path):
+    samples = make_samples(7, V=4)
+    pcfg = PseudoBackboneConfig(heatmap_size=(32, 32))
+    folder = build_cache(samples, pseudo_predictor(pcfg), tmp_path / "c", META, CacheConfig(shard_size=3, batch_size=2),
+                         need_images=False, progress=False)
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["frames"] == 7 and len(meta["shards"]) == 3 and meta["shards"][0] == "shard_000000_000003.pt"
+    cache = load_cache(folder)
+    assert len(cache) == 7 and cache.num_views == 4 and cache.num_joints == 15
+    b = cache.batch([5, 6])
+    st = lambda k: torch.stack([samples[i][k] for i in (5, 6)])  # noqa: E731
+    assert torch.equal(b.joints_2d, st("joints_2d").float())
+    assert torch.equal(b.occluded, st("occluded"))
+    hm, A = gt_noisy_heatmaps(st("joints_2d"), st("box"), st("in_image"), st("occluded"), pcfg, torch.tensor([5, 6]))
+    assert torch.allclose(b.heatmaps, hm, atol=1e-3)  # float16 storage
+    assert torch.allclose(b.affine, A)
+    assert torch.allclose(b.cameras.K, samples[5]["cameras"].K.unsqueeze(0).expand(2, 4, 3, 3))
+    hc = b.heatmap_cameras
+    assert torch.allclose(hc.K, A @ b.cameras.K, atol=1e-5)
+    sub = b.views([0, 2])
+    assert sub.heatmaps.shape[1] == 2 and torch.equal(sub.joints_2d, b.joints_2d[:, [0, 2]])
+    assert [x.index.tolist() for x in cache.iter_batches(3, limit=5)] == [[0, 1, 2], [3, 4]]
+
+
+def test_resume_rebuilds_only_missing_and_rebuilds_on_other_source(tmp_path):
+    samples = make_samples(6, V=3)
+    pred = pseudo_predictor(PseudoBackboneConfig(heatmap_size=(16, 16)))
+    calls = []
+
+    def counting(batch):
+        calls.append(batch["keys"].tolist())
+        return pred(batch)
+
+    cfg = CacheConfig(shard_size=2, batch_size=2)
+    folder = build_cache(samples, counting, tmp_path / "c", META, cfg, need_images=False, progress=False)
+    before = load_cache(folder).data["heatmaps"].clone()
+    # simulate an interrupted run: last shard and meta missing
+    (folder / "shard_000004_000006.pt").unlink()
+    (folder / "meta.json").unlink()
+    calls.clear()
+    build_cache(samples, counting, folder, META, cfg, need_images=False, progress=False)
+    assert calls == [[4, 5]]
+    assert torch.equal(load_cache(folder).data["heatmaps"], before)
+    # finished cache: nothing recomputed
+    calls.clear()
+    build_cache(samples, counting, folder, META, cfg, need_images=False, progress=False)
+    assert calls == []
+    # fewer frames asked: the cache is reused and loaded in part
+    build_cache(samples, counting, folder, META, replace(cfg, max_frames=3), need_images=False, progress=False)
+    assert calls == []
+    part = load_cache(folder, 3)
+    assert len(part) == 3 and torch.equal(part.data["heatmaps"], before[:3])
+    # another backbone: everything recomputed
+    build_cache(samples, counting, folder, dict(META, backbone="other"), cfg, need_images=False, progress=False)
+    assert len(calls) == 3
+
+
+def test_growing_a_cache_keeps_full_shards(tmp_path):
+    samples = make_samples(7, V=3)
+    pred = pseudo_predictor(PseudoBackboneConfig(heatmap_size=(16, 16)))
+    calls = []
+
+    def counting(batch):
+        calls.append(batch["keys"].tolist())
+        return pred(batch)
+
+    cfg = CacheConfig(shard_size=3, batch_size=3)
+    folder = build_cache(samples, counting, tmp_path / "c", META, replace(cfg, max_frames=4), need_images=False,
+                         progress=False)
+    assert len(load_cache(folder)) == 4
+    calls.clear()
+    build_cache(samples, counting, folder, META, cfg, need_images=False, progress=False)
+    assert calls == [[3, 4, 5], [6]]  # frames 0-2 kept, the partial shard [3, 4) replaced
+    full = load_cache(folder)
+    assert len(full) == 7 and full.data["frame"].tolist() == list(range(7))
+    assert sorted(p.name for p in folder.glob("shard_*.pt")) == ["shard_000000_000003.pt", "shard_000003_000006.pt",
+                                                                  "shard_000006_000007.pt"]
+
+
+def test_unfinished_cache_is_an_error(tmp_path):
+    with pytest.raises(AdafuseError, match="meta.json"):
+        load_cache(tmp_path)

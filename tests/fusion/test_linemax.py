@@ -7,7 +7,14 @@ import torch
 import torch.nn.functional as tnf
 
 from adafuse.errors import ShapeError
-from adafuse.fusion.linemax import epipolar_weighted_sum, linemax_fast, linemax_reference
+from adafuse.fusion.linemax import (
+    clear_geometry_cache,
+    epipolar_weighted_sum,
+    geometry_cache_info,
+    linemax_fast,
+    linemax_reference,
+    set_geometry_cache,
+)
 from adafuse.geometry.epipolar import fundamental_matrices
 
 from .rigs import circle_rig, hard_rigs, pose_heatmaps, random_heatmaps
@@ -182,3 +189,92 @@ def test_max_cells_bounds_the_cost_and_the_error_on_noisy_heatmaps():
     bound = c[:, None, :, :, None, None]  # source view u along dim 2 of M
     assert bool((fast >= ref - bound - 1e-9).all())
     assert bool((fast < ref - 1e-9).any())  # the cap does drop some background maxima
+
+
+# ---- the geometry cache (static rigs) ----------------------------------------------------------------------------
+def _cache_cases():
+    size = (26, 18)
+    cases = [(name, cams, size) for name, cams in hard_rigs(size).items()]
+    for size_, V, seed in RIG_CASES:
+        cases.append((f"circle{seed}", circle_rig(2, V, size_, seed=seed)[1], size_))
+    return cases
+
+
+@pytest.mark.parametrize("case", _cache_cases(), ids=lambda c: c[0])
+def test_cached_call_equals_uncached(case):
+    """A fixed rig: the first call is cold, the second builds the cache, later ones hit it; all agree exactly."""
+    _, cams_hm, size = case
+    F, valid = fundamental_matrices(cams_hm)
+    B, V = cams_hm.shape
+    H = random_heatmaps(B, V, 2, size, 11)
+    H[0, 0, 0] = 0.0  # an empty heatmap too
+    clear_geometry_cache()
+    cold = linemax_fast(H, F, valid)
+    assert geometry_cache_info()["cached"] == 0
+    built = linemax_fast(H, F, valid)
+    assert geometry_cache_info()["cached"] == 1
+    H2 = random_heatmaps(B, V, 2, size, 12)  # same cameras, new heatmaps: a cache hit
+    hit = linemax_fast(H2, F, valid)
+    set_geometry_cache(0)  # cache off: always cold
+    try:
+        off = linemax_fast(H2, F, valid)
+        assert geometry_cache_info()["cached"] == 0
+    finally:
+        set_geometry_cache(4)
+    assert torch.equal(cold, built)
+    assert torch.equal(hit, off)
+    w = torch.rand(B, V, V, 2, dtype=torch.float64)
+    clear_geometry_cache()
+    s_cold = epipolar_weighted_sum(H2, F, w, valid)
+    epipolar_weighted_sum(H2, F, w, valid)
+    s_hit = epipolar_weighted_sum(H2, F, w, valid)
+    assert geometry_cache_info()["cached"] >= 1
+    assert torch.allclose(s_cold, s_hit, rtol=0, atol=1e-12)
+    assert torch.allclose(s_hit, (off * w[..., None, None]).sum(2), rtol=0, atol=1e-12)
+
+
+def test_cache_is_invalidated_by_new_cameras():
+    size = (24, 20)
+    _, cams_a, _ = circle_rig(1, 3, size, seed=21)
+    _, cams_b, _ = circle_rig(1, 3, size, seed=22)
+    Fa, va = fundamental_matrices(cams_a)
+    Fb, vb = fundamental_matrices(cams_b)
+    vb2 = vb.clone()
+    vb2[0, 0, 1] = vb2[0, 1, 0] = False
+    H = random_heatmaps(1, 3, 2, size, 21)
+    set_geometry_cache(0)  # references: cache off
+    try:
+        Mb_ref = linemax_fast(H, Fb, vb)
+        Mb2_ref = linemax_fast(H, Fb, vb2)
+    finally:
+        set_geometry_cache(4)
+    for _ in range(3):
+        Ma = linemax_fast(H, Fa, va)
+    assert geometry_cache_info()["cached"] == 1
+    Mb = linemax_fast(H, Fb, vb)  # new cameras: cold, not the cached geometry of rig a
+    assert torch.equal(Mb, Mb_ref) and not torch.equal(Ma, Mb)
+    assert torch.equal(linemax_fast(H, Fb, vb), Mb_ref)  # b seen twice: built
+    assert torch.equal(linemax_fast(H, Fb, vb), Mb_ref)  # and hit
+    assert geometry_cache_info()["cached"] == 2
+    for _ in range(3):  # a change of the valid pairs alone is a new key
+        assert torch.equal(linemax_fast(H, Fb, vb2), Mb2_ref)
+    assert geometry_cache_info()["cached"] == 3
+    Fb3 = Fb.clone()
+    Fb3[0, 0, 1] *= 1.0 + 1e-12  # any change of F is a new key
+    linemax_fast(H, Fb3, vb)
+    assert geometry_cache_info()["cached"] == 3 and geometry_cache_info()["seen"] >= 1
+
+
+def test_cached_gradients_go_to_selected_maxima():
+    size = (12, 10)
+    _, cams_hm, _ = circle_rig(1, 2, size, seed=1)
+    F, valid = fundamental_matrices(cams_hm)
+    H = random_heatmaps(1, 2, 1, size, 1).requires_grad_(True)
+    clear_geometry_cache()
+    grads = []
+    for _ in range(3):  # cold, build, hit
+        M = linemax_fast(H, F, valid, n_lines=128, min_value=0.0, max_cells=10**9)
+        (g,) = torch.autograd.grad(M[0, 0, 1, 0, 4, 5], H)
+        grads.append(g)
+    assert geometry_cache_info()["cached"] == 1
+    assert torch.equal(grads[0], grads[2]) and int((grads[2] != 0).sum()) == 1

@@ -21,10 +21,19 @@ Two implementations:
   it) and cut into ``n_lines`` equal bins. Heatmaps are sparse: only the cells at or above ``min_value`` times
   their view-joint maximum are used. For each such cell, the arc of lines that sample it (the lines crossing the
   cell's per-column or per-row sampling segment, i.e. exactly the official nearest-neighbour rule) is computed
-  in closed form, and the cell's value is max-scattered into every bin that arc meets. Each pixel of v then
-  reads the bin of its own line (one ``atan2`` per pixel and pair, shared by all joints). Lines outside the arc
-  read 0. With ``exact=True`` every pixel's own line is sampled densely instead (the reference's values at the
-  reference's cost, for tests).
+  in closed form, and the cell's value goes to every bin of the run of bins that arc meets. A run of ``c`` bins
+  is written as two (overlapping) runs of length ``2^L <= c`` into level ``L`` of a (levels, pairs x joints,
+  bins) buffer with one scatter-amax (two writes per cell and pair, whatever the run's length), and each level
+  is then pushed into the two halves of the level below (a reversed sparse table: ``log2`` of the longest run
+  dense max operations). Each pixel of v then reads the bin of its own line (one ``atan2`` per pixel and pair,
+  shared by all joints) with one gather. Lines outside the arc read 0. With ``exact=True`` every pixel's own
+  line is sampled densely instead (the reference's values at the reference's cost, for tests).
+
+  Geometry cache: the pixel bins and every cell's runs depend only on ``F``, ``valid``, the heatmap size and the
+  settings. A camera set seen a second time (compared by value) gets them computed for all cells and kept (LRU,
+  ``set_geometry_cache``, default 4 sets, at most 256 MB each); later calls only select cells, gather their
+  runs, scatter and gather (static rigs). A camera set seen once (new crops every frame) takes the cold path,
+  which computes the runs of the selected cells only. Both give identical results (tested).
 
 Tolerance of the fast path against the reference (tested in tests/fusion/test_linemax.py):
 
@@ -40,19 +49,26 @@ Tolerance of the fast path against the reference (tested in tests/fusion/test_li
   heatmap's one-cell variation, ~0.3 for sigma 2), and fused soft-argmax joints move by ~0.02 px on average
   (docs/bench-fusion.md).
 
-Gradients flow to the selected maxima (scatter-amax into the bins, then a gather), so fusion trains end to end.
+Gradients flow to the selected maxima (scatter-amax into the bins, maxima down the levels, then a gather), so
+fusion trains end to end; ``epipolar_weighted_sum`` sums over the source views with one ``embedding_bag``.
 """
 
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 
 import torch
+import torch.nn.functional as tnf
 from torch import Tensor
 
 from adafuse.errors import ShapeError
 
-__all__ = ["linemax_reference", "linemax_fast", "epipolar_weighted_sum", "check_fusion_inputs"]
+__all__ = [
+    "linemax_reference", "linemax_fast", "epipolar_weighted_sum", "check_fusion_inputs",
+    "set_geometry_cache", "clear_geometry_cache", "geometry_cache_info",
+]
 
 
 def check_fusion_inputs(heatmaps: Tensor, F: Tensor, valid: Tensor | None) -> Tensor:
@@ -198,7 +214,8 @@ def _point_angles(X: Tensor, p: Tensor, q: Tensor, e: Tensor) -> Tensor:
 
 def _wrapf(x: Tensor) -> Tensor:
     """Angles modulo pi in [0, pi), by arithmetic only (fast on CPU)."""
-    return x - math.pi * torch.floor(x * (1.0 / math.pi))
+    t = torch.mul(x, 1.0 / math.pi).floor_().mul_(-math.pi)
+    return t.add_(x)
 
 
 def _query_bins(fr: dict[str, Tensor], w: int, h: int, K: int) -> Tensor:
@@ -212,67 +229,11 @@ def _query_bins(fr: dict[str, Tensor], w: int, h: int, K: int) -> Tensor:
     AB = torch.cat([torch.einsum("pij,pi->pj", Fn, p), torch.einsum("pij,pi->pj", Fn, q)], 0).float()  # (2P, 3)
     ab = AB @ grid.T
     P = Fn.shape[0]
-    rel = _wrapf(torch.atan2(ab[P:], ab[:P]) - lo.float()[:, None])
-    query = torch.floor(rel * (K / length).float()[:, None]).clamp_max(K)  # >= K: outside the arc
-    return query.long()
-
-
-def _entry_bins(
-    fr: dict[str, Tensor], pe: Tensor, cx: Tensor, cy: Tensor, w: int, h: int, K: int
-) -> tuple[Tensor, Tensor]:
-    """The bins whose line samples cell (cx, cy) of u for pair ``pe``, by the official sampling.
-
-    A line samples cell (x, y) iff it crosses the cell's vertical segment ``x, [y - 0.5, y + 0.5]`` (the per-column
-    sample) or its horizontal segment ``[x - 0.5, x + 0.5], y`` (the per-row sample). Through the epipole, the
-    lines crossing a segment form the arc between the lines through its end points that holds the line through
-    its middle (the cell centre); a cell's arc is the union of its two segments' arcs. A bin is hit when any of
-    its lines is (the arcs intersect), so a bin's maximum bounds those of all its lines from above.
-
-    Args:
-        pe: (E,) pair of each entry; cx, cy: (E,) float cell coordinates (heatmap pixels).
-
-    Returns:
-        first: (E,) first bin hit (add offsets modulo K); count: (E,) number of consecutive bins hit.
-    """
-    p, q, e, lo, length = fr["p"], fr["q"], fr["e"], fr["lo"], fr["length"]
-    s = max(w, h) / 2.0
-    P1 = torch.linalg.cross(p, e).float()[pe]  # (E, 3): alpha(X) = X . P1, beta(X) = X . Q1 (normalised X)
-    Q1 = torch.linalg.cross(q, e).float()[pe]
-    xn = (cx - (w - 1) / 2.0) / s
-    yn = (cy - (h - 1) / 2.0) / s
-    ac = P1[:, 0] * xn + P1[:, 1] * yn + P1[:, 2]
-    bc = Q1[:, 0] * xn + Q1[:, 1] * yn + Q1[:, 2]
-    half = 0.5 / s
-    t_c = _wrapf(torch.atan2(bc, ac))
-
-    def arc(k: int) -> tuple[Tensor, Tensor]:  # segment along axis k: extents of its arc before / after t_c
-        da, db = half * P1[:, k], half * Q1[:, k]
-        tA = _wrapf(torch.atan2(bc - db, ac - da))
-        tB = _wrapf(torch.atan2(bc + db, ac + da))
-        L = _wrapf(tB - tA)
-        inA = (_wrapf(t_c - tA) < L).float()
-        start = tB + inA * (tA - tB)
-        ln = (math.pi - L) + inA * (2 * L - math.pi)
-        a = _wrapf(t_c - start)
-        # a segment on a line through the epipole (rows of a rectified pair) is crossed by that line only
-        keep = ((L > 1e-5) & (L < math.pi - 1e-5)).float()
-        return a * keep, (ln - a) * keep
-
-    a1, b1 = arc(1)  # vertical segment (y +- 0.5)
-    a2, b2 = arc(0)  # horizontal segment (x +- 0.5)
-    a, b = torch.maximum(a1, a2), torch.maximum(b1, b2)
-    total = a + b
-    L_arc = length.float()[pe]
-    lo_e = lo.float()[pe]
-    scale = K / L_arc
-    rel = _wrapf(t_c - a - lo_e)
-    rel = rel - math.pi * (rel > (math.pi + L_arc) / 2).float()  # the cell's arc starts before the bins
-    first = torch.floor(rel * scale).clamp_min(0)
-    partial = (L_arc < math.pi - 1e-6).float()
-    last = torch.minimum(torch.ceil((rel + total) * scale) - 1, (K - 1) + K * (1 - partial))
-    count = (last - first + 1).clamp(0, K)
-    count = torch.maximum(count, K * (total >= math.pi).float())
-    return first.long(), count.long()
+    t = torch.atan2(ab[P:], ab[:P]).sub_(lo.float()[:, None])
+    del ab
+    rel = _wrapf(t)
+    del t
+    return rel.mul_((K / length).float()[:, None]).floor_().clamp_max_(K).long()  # >= K: outside the arc
 
 
 def _exact_lines(F_uv: Tensor, w: int, h: int) -> tuple[Tensor, Tensor]:
@@ -324,70 +285,267 @@ def _line_samples(lines: Tensor, w: int, h: int) -> tuple[Tensor, Tensor]:
     return idx, zero
 
 
-_SPAN = 8  # bins written per block by one entry of the fast line-max
+def _cell_arcs(fr: dict[str, Tensor], cx: Tensor, cy: Tensor, w: int, h: int, K: int) -> tuple[Tensor, Tensor]:
+    """The bins whose line samples cell (cx, cy) of u, by the official sampling, for every pair of a chunk.
 
+    A line samples cell (x, y) iff it crosses the cell's vertical segment ``x, [y - 0.5, y + 0.5]`` (the per-column
+    sample) or its horizontal segment ``[x - 0.5, x + 0.5], y`` (the per-row sample). Through the epipole, the
+    lines crossing a segment form the arc swept by the line from the epipole as it runs along the segment, which
+    holds the line through the cell centre; a cell's arc is the union of its two segments' arcs. In the pencil
+    coordinates ``(alpha, beta)`` (linear in the point) a segment ``c +- d`` maps to a straight segment, so the
+    signed sweeps from the centre's line to its end points are ``atan2(+-kappa, rho^2 +- mu)`` with
+    ``kappa = alpha_c beta_d - beta_c alpha_d``, ``mu = alpha_c alpha_d + beta_c beta_d``,
+    ``rho^2 = alpha_c^2 + beta_c^2`` (no wrapping needed). A bin is hit when any of its lines is (the arcs
+    intersect), so a bin's maximum bounds those of all its lines from above.
 
-def _ragged_rank(counts: Tensor, dev) -> Tensor:
-    """For counts (n,): 0..counts[i]-1 for each i, concatenated."""
-    rep = torch.repeat_interleave(torch.arange(counts.numel(), device=dev), counts)
-    return torch.arange(rep.numel(), device=dev) - (torch.cumsum(counts, 0) - counts)[rep]
-
-
-def _selected_cells(
-    heatmaps: Tensor, min_value: float, max_cells: int
-) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-    """The cells that can be a line's maximum, per view, padded: among the ``max_cells`` strongest cells of each
-    view-joint heatmap, those > 0 (outside samples read 0) and at least ``min_value`` times the maximum.
+    Args:
+        fr: the pencil frames of P pairs (``_pencil_frame``).
+        cx, cy: (P, n) float32 cell coordinates (heatmap pixels) in view u of each pair.
 
     Returns:
-        value (B*V, n) (differentiable, 0 in the padding), joint (B*V, n) float, cx, cy (B*V, n) float cell
-        coordinates, ok (B*V, n) float 1/0 (0: padding).
+        first: (P, n) float32 first bin hit, in [0, K); count: (P, n) float32 number of consecutive bins hit
+        (cyclic when the arc of the pair is the whole half-turn; 0: none).
+    """
+    p, q, e, lo, length = fr["p"], fr["q"], fr["e"], fr["lo"], fr["length"]
+    s = max(w, h) / 2.0
+    # per pair, as (P, 1) columns: alpha, beta of a cell from its pixel coordinates, and the pair's arc of bins
+    P1 = torch.linalg.cross(p, e)
+    Q1 = torch.linalg.cross(q, e)
+    full_turn = length >= math.pi - 1e-6
+    cols = torch.stack(
+        [P1[:, 0] / s, P1[:, 1] / s, P1[:, 2] - (P1[:, 0] * (w - 1) + P1[:, 1] * (h - 1)) / (2 * s),
+         Q1[:, 0] / s, Q1[:, 1] / s, Q1[:, 2] - (Q1[:, 0] * (w - 1) + Q1[:, 1] * (h - 1)) / (2 * s),
+         lo, K / length, (math.pi + length) / 2, (K - 1) + K * full_turn.to(length.dtype)], 1,
+    ).float()
+    ax, ay, a0, bx, by, b0, lo_e, scale, wrap_at, last_max = (c[:, None] for c in cols.unbind(1))
+    # comparisons to bool are slow on CPU: the indicators below are floor() arithmetic
+    ac = (ax * cx).add_(ay * cy).add_(a0)
+    bc = (bx * cx).add_(by * cy).add_(b0)
+    rho2 = (ac * ac).add_(bc * bc)
+    t_c = _wrapf(torch.atan2(bc, ac))
+    a = b = None
+    for da, db in ((0.5 * ax, 0.5 * bx), (0.5 * ay, 0.5 * by)):  # d = half a cell along x, then along y
+        kappa = (ac * db).sub_(bc * da)
+        mu = (ac * da).add_(bc * db)
+        dp = torch.atan2(kappa, rho2 + mu)
+        dm = torch.atan2(kappa.neg_(), rho2 - mu)
+        lo_k = torch.minimum(dp, dm).neg_().clamp_min_(0)
+        hi_k = torch.maximum(dp, dm, out=dp).clamp_min_(0)
+        del kappa, mu, dm
+        a = lo_k if a is None else torch.maximum(a, lo_k, out=a)
+        b = hi_k if b is None else torch.maximum(b, hi_k, out=b)
+        del lo_k, hi_k, dp
+    # (temporaries are freed as soon as possible: a lower peak keeps the allocator from returning memory to the
+    # system between calls, which costs page faults on the next call)
+    del ac, bc, rho2
+    total = b.add_(a)
+    rel = _wrapf(t_c.sub_(a).sub_(lo_e))
+    del a, t_c
+    # the cell's arc starts before the bins (rel beyond the middle of the gap): rel - pi
+    rel = rel.sub_(torch.sub(rel, wrap_at).mul_(1.0 / math.pi).floor_().add_(1.0).mul_(math.pi))
+    first = torch.mul(rel, scale).floor_().clamp_min_(0)
+    last = torch.minimum(rel.add_(total).mul_(scale).ceil_().sub_(1), last_max)
+    del rel
+    count = last.sub_(first).add_(1).clamp_(0, K)
+    count = torch.maximum(count, total.mul_(1.0 / math.pi).floor_().clamp_max_(1).mul_(K), out=count)  # whole turn
+    first = first.sub_(torch.mul(first, 1.0 / K).floor_().mul_(K))  # first K (rounding at the end of a half-turn): 0
+    return first, count
+
+
+def _blocks(first: Tensor, count: Tensor, row: Tensor, R: int, K: int) -> tuple[Tensor, Tensor]:
+    """Cover each cyclic run of bins ``[first, first + count)`` by two runs of length ``2^L <= count`` (``L`` its
+    level), as int64 positions ``1 + (L * R + row) * K + start`` in a flat buffer whose element 0 is a dump slot
+    and the rest a (levels, R, K) array; 0 (the dump) where ``count == 0``. ``first``, ``count`` float32 with
+    integer values, ``row`` int64, all of one shape."""
+    n_max = (math.floor(math.log2(K)) + 1) * R * K
+    dt = torch.float32 if n_max < 2**24 else torch.float64  # positions exact in float32 below 2^24
+    c = count.clamp_min(1)
+    L = torch.log2(c).floor_()
+    span = torch.exp2(L)
+    f2 = (first + c).sub_(span)
+    f2 = f2.sub_(torch.mul(f2, 1.0 / K).floor_().mul_(K))  # cyclic
+    live = count.clamp_max(1).to(dt)  # 0 or 1
+    base = (L.to(dt) * R).add_(row.to(dt)).mul_(K).add_(1)
+    a1 = (base + first).mul_(live).long()
+    a2 = base.add_(f2).mul_(live).long()
+    return a1, a2
+
+
+def _push_down(buf: Tensor, n_levels: int, R: int, K: int, inplace: bool) -> Tensor:
+    """(R, K) bin maxima from a (levels, R, K) buffer where ``buf[L, r, i]`` holds a value for the cyclic run
+    ``[i, i + 2^L)`` of row ``r`` (``buf[0]``: the dump slot of ``_blocks``): each level is pushed into the two
+    halves of the level below."""
+    t = buf[1 : 1 + n_levels * R * K].view(n_levels, R, K)
+    if inplace:
+        for L in range(n_levels - 1, 0, -1):
+            s = 1 << (L - 1)
+            src, dst = t[L], t[L - 1]
+            torch.maximum(dst, src, out=dst)
+            d1, d2 = dst[:, s:], dst[:, :s]
+            torch.maximum(d1, src[:, : K - s], out=d1)
+            torch.maximum(d2, src[:, K - s :], out=d2)
+        return t[0]
+    cur = t[n_levels - 1]
+    for L in range(n_levels - 1, 0, -1):
+        s = 1 << (L - 1)
+        cur = torch.maximum(t[L - 1], torch.maximum(cur, cur.roll(s, 1)))
+    return cur
+
+
+def _selected_cells(heatmaps: Tensor, min_value: float, max_cells: int) -> tuple[Tensor, Tensor]:
+    """The cells that can be a line's maximum, per view, padded: those > 0 (outside samples read 0), at least
+    ``min_value`` times their view-joint maximum, and among its ``max_cells`` strongest (ties at the cap kept).
+
+    Returns:
+        value (B*V, n) (differentiable, 0 in the padding) and jc (B*V, n) int64 ``joint * h * w + cell``, -1 in the
+        padding.
     """
     B, V, J, h, w = heatmaps.shape
     hw = h * w
-    N = max(1, min(max_cells, hw))
     flat = heatmaps.reshape(B * V, J, hw)
-    top, cell_of = flat.detach().topk(N, dim=-1)  # (B*V, J, N)
-    keep = (top > 0) & (top >= min_value * top[..., :1])
-    sel = torch.nonzero(keep.reshape(B * V, J * N))  # (m, 2): view, joint * N + rank
-    cnt = torch.bincount(sel[:, 0], minlength=B * V)
-    n = max(int(cnt.max()) if cnt.numel() else 0, 1)
-    slot = torch.arange(sel.shape[0], device=sel.device) - (torch.cumsum(cnt, 0) - cnt)[sel[:, 0]]
+    fd = flat.detach()
+    # one comparison: > 0 and >= min_value * max  <=>  >= max(min_value * max, the smallest positive value)
+    pos_min = torch.nextafter(fd.new_zeros(()), fd.new_ones(()))
+    thr = torch.maximum(fd.amax(-1, keepdim=True).mul_(min_value), pos_min)
+    sel = torch.nonzero((fd >= thr).view(B * V, J * hw))  # (m, 2): view, joint * hw + cell (sorted by view)
+    if max_cells < hw:
+        cnt = torch.bincount(sel[:, 0] * J + torch.div(sel[:, 1], hw, rounding_mode="floor"), minlength=B * V * J)
+        if bool((cnt > max_cells).any()):  # noisy heatmaps: also among the max_cells strongest (ties kept)
+            kth = fd.topk(max(1, max_cells), dim=-1).values[..., -1:]
+            sel = torch.nonzero(((fd >= thr) & (fd >= kth)).view(B * V, J * hw))
+    cnt_v = torch.bincount(sel[:, 0], minlength=B * V)
+    n = max(int(cnt_v.max()) if cnt_v.numel() else 0, 1)
+    slot = torch.arange(sel.shape[0], device=sel.device) - (torch.cumsum(cnt_v, 0) - cnt_v)[sel[:, 0]]
     pos = sel[:, 0] * n + slot
-    joint = torch.div(sel[:, 1], N, rounding_mode="floor")
-    cell = cell_of.reshape(B * V, J * N)[sel[:, 0], sel[:, 1]]
-    cy = torch.div(cell, w, rounding_mode="floor")
-    cx = cell - cy * w
-    z = torch.zeros(B * V * n, device=heatmaps.device)
-    out = [z.index_put((pos,), t.float()).view(B * V, n) for t in (joint, cx, cy, torch.ones_like(cx))]
-    vals = flat[sel[:, 0], joint, cell]  # differentiable
-    value = heatmaps.new_zeros(B * V * n).index_put((pos,), vals)
-    return (value.view(B * V, n), *out)
+    jc = torch.full((B * V * n,), -1, dtype=torch.long, device=heatmaps.device).index_copy_(0, pos, sel[:, 1])
+    vals = flat.reshape(-1).index_select(0, sel[:, 0] * (J * hw) + sel[:, 1])  # differentiable
+    value = heatmaps.new_zeros(B * V * n).index_copy(0, pos, vals)
+    return value.view(B * V, n), jc.view(B * V, n)
+
+
+# ---- scratch buffers ------------------------------------------------------------------------------------------------
+# Large temporaries reused between calls (no-grad paths only): a fresh multi-MB tensor per call costs page faults that
+# take longer than the arithmetic on it. One set per thread.
+_WS = threading.local()
+
+
+def _workspace(name: str, n: int, dtype: torch.dtype, device) -> Tensor:
+    """A flat scratch tensor of ``n`` elements (contents undefined), reused between calls of this thread."""
+    store = getattr(_WS, "bufs", None)
+    if store is None:
+        store = _WS.bufs = {}
+    key = (name, dtype, str(device))
+    buf = store.get(key)
+    if buf is None or buf.numel() < n:
+        buf = store[key] = torch.empty(n, dtype=dtype, device=device)
+    return buf[:n]
+
+
+# ---- geometry cache ------------------------------------------------------------------------------------------------
+# The binned geometry of a set of cameras (each pixel's bin, each cell's runs of bins) depends only on F, the heatmap
+# size and the settings, not on the heatmaps. A fixed rig (the common case at inference and when training on one rig)
+# computes it once: a key seen a second time is built for every cell and kept (LRU); a key seen once (new geometry
+# every frame, e.g. tracked crops) takes the cold path, which computes the geometry of the selected cells only.
+_CACHE_SIZE = 4
+_CACHE_MAX_BYTES = 256 * 2**20  # a camera set whose geometry would take more is never cached (always cold)
+_CACHE: OrderedDict = OrderedDict()
+_SEEN: OrderedDict = OrderedDict()
+
+
+def set_geometry_cache(size: int) -> None:
+    """Keep the binned geometry of up to ``size`` camera sets (default 4; 0 disables the cache and clears it)."""
+    global _CACHE_SIZE
+    if not isinstance(size, int) or size < 0:
+        raise ValueError(f"size must be an int >= 0, got {size!r}")
+    _CACHE_SIZE = size
+    clear_geometry_cache()
+
+
+def clear_geometry_cache() -> None:
+    """Forget every cached geometry (the next calls take the cold path)."""
+    _CACHE.clear()
+    _SEEN.clear()
+
+
+def geometry_cache_info() -> dict[str, int]:
+    """``{"size": max entries, "cached": entries held, "seen": keys seen once}``."""
+    return {"size": _CACHE_SIZE, "cached": len(_CACHE), "seen": len(_SEEN)}
+
+
+def _geometry_key(F: Tensor, valid: Tensor, w: int, h: int, K: int, chunk: int) -> tuple:
+    Fb = F.detach().to("cpu", torch.float64).contiguous().numpy().tobytes()
+    vb = valid.detach().to("cpu").contiguous().numpy().tobytes()
+    return (str(F.device), tuple(F.shape), w, h, K, chunk, Fb, vb)
+
+
+def _chunk_geometry(F: Tensor, b: Tensor, v: Tensor, u: Tensor, J: int, w: int, h: int, K: int, full: bool) -> dict:
+    """Pencil frame and pixel bins of one chunk of pairs; with ``full`` also every cell's runs (a1, a2 (P, h*w),
+    positions for joint 0)."""
+    P = b.numel()
+    hw = h * w
+    fr = _pencil_frame(F[b, u, v].to(torch.float64), w, h)
+    g = {"b": b, "v": v, "u": u, "fr": fr, "query": _query_bins(fr, w, h, K)}
+    if full:
+        dev = F.device
+        cx = torch.arange(w, device=dev, dtype=torch.float32).repeat(h).expand(P, hw)
+        cy = torch.arange(h, device=dev, dtype=torch.float32).repeat_interleave(w).expand(P, hw)
+        first, count = _cell_arcs(fr, cx, cy, w, h, K)
+        row = (torch.arange(P, device=dev) * J)[:, None].expand(P, hw)
+        g["a1"], g["a2"] = _blocks(first, count, row, P * J, K)  # (P, hw) each
+    return g
+
+
+def _geometry(F: Tensor, valid: Tensor, J: int, w: int, h: int, K: int, chunk: int) -> tuple[list[dict], dict]:
+    """The chunks of valid pairs with their geometry (cached or cold) and the cache entry's scratch dict."""
+    key = None
+    if _CACHE_SIZE > 0:
+        key = _geometry_key(F, valid, w, h, K, chunk) + (J,)
+        hit = _CACHE.get(key)
+        if hit is not None:
+            _CACHE.move_to_end(key)
+            return hit
+    full = key is not None and key in _SEEN
+    if full:  # bound the memory: per pair three (h*w) int64 tables, plus the output index of each function
+        B, V = F.shape[:2]
+        est = 8 * w * h * (3 * int(valid.sum()) + B * V * V + B * V * max(V - 1, 1))
+        full = est <= _CACHE_MAX_BYTES
+    bb, vv, uu = torch.nonzero(valid.transpose(1, 2), as_tuple=True)  # pair (v <- u) uses F[b, u, v]
+    chunks = [
+        _chunk_geometry(F, bb[s : s + chunk], vv[s : s + chunk], uu[s : s + chunk], J, w, h, K, full)
+        for s in range(0, bb.numel(), chunk)
+    ]
+    out = (chunks, {})
+    if key is not None:
+        if full:
+            _SEEN.pop(key, None)
+            _CACHE[key] = out
+            while len(_CACHE) > _CACHE_SIZE:
+                _CACHE.popitem(last=False)
+        else:
+            _SEEN[key] = True
+            while len(_SEEN) > 4 * _CACHE_SIZE:
+                _SEEN.popitem(last=False)
+    return out
 
 
 def _pair_linemax(
     heatmaps: Tensor, F: Tensor, valid: Tensor, n_lines: int, min_value: float, exact: bool, pair_chunk: int,
-    max_cells: int = 256,
+    max_cells: int = 256, geometry: list[dict] | None = None,
 ):
     """Yield (b, v, u, best, query) per chunk of P valid pairs: ``best`` (P, K + 1, J) the line-max of each bin
     (bin K: 0) and ``query`` (P, h*w) the bin of each pixel of v, so ``M[p, x] = best[p, query[p, x]]``."""
     B, V, J, h, w = heatmaps.shape
     hw = h * w
     dev = heatmaps.device
-    bb, vv, uu = torch.nonzero(valid.transpose(1, 2), as_tuple=True)  # pair (v <- u) uses F[b, u, v]
     chunk = max(1, pair_chunk)
     if exact:
+        bb, vv, uu = torch.nonzero(valid.transpose(1, 2), as_tuple=True)
         table = torch.cat([heatmaps.permute(0, 1, 3, 4, 2).reshape(B * V * hw, J), heatmaps.new_zeros(1, J)], 0)
         zero_row = B * V * hw
-    else:
-        value, joint, cx, cy, ok = _selected_cells(heatmaps, min_value, max_cells)
-        K = n_lines
-    for start in range(0, bb.numel(), chunk):
-        b, v, u = bb[start : start + chunk], vv[start : start + chunk], uu[start : start + chunk]
-        P = b.numel()
-        F_uv = F[b, u, v].to(torch.float64)
-        if exact:
-            lines, query = _exact_lines(F_uv, w, h)
+        for start in range(0, bb.numel(), chunk):
+            b, v, u = bb[start : start + chunk], vv[start : start + chunk], uu[start : start + chunk]
+            P = b.numel()
+            lines, query = _exact_lines(F[b, u, v].to(torch.float64), w, h)
             idx, zero = _line_samples(lines, w, h)
             Kx, S = idx.shape[1], idx.shape[2]
             base = ((b * V + u) * hw).view(P, 1, 1)
@@ -395,40 +553,54 @@ def _pair_linemax(
             best = table.index_select(0, gidx.flatten()).view(P, Kx, S, J).amax(2)  # (P, K, J)
             best = torch.where(zero[..., None], best.clamp_min(0), best)
             yield b, v, u, torch.cat([best, best.new_zeros(P, 1, J)], 1), query  # (P, K + 1, J), (P, hw)
-            continue
-        fr = _pencil_frame(F_uv, w, h)
-        query = _query_bins(fr, w, h, K)  # (P, hw)
-        # entries: every selected cell of view u, once per pair (v <- u) of the chunk, padded to n per pair
+        return
+    K = n_lines
+    value, jc = _selected_cells(heatmaps, min_value, max_cells)
+    sel_ok = jc.clamp_min(-1).add_(1).clamp_max_(1)  # (B*V, n) 1, 0 in the padding
+    jc = jc.clamp_min(0)
+    sel_joint = torch.div(jc, hw, rounding_mode="floor")
+    sel_cell = jc - sel_joint * hw
+    sel_cy = torch.div(sel_cell, w, rounding_mode="floor")
+    sel_cx = (sel_cell - sel_cy * w).float()
+    sel_cy = sel_cy.float()
+    sel_okf = sel_ok.float()
+    need_grad = torch.is_grad_enabled() and value.requires_grad
+    for g in geometry:
+        b, v, u, query = g["b"], g["v"], g["u"], g["query"]
+        P = b.numel()
+        R = P * J
         bu = b * V + u
-        n = value.shape[1]
-        pe = torch.arange(P, device=dev).repeat_interleave(n)
-        e_val = value.index_select(0, bu).flatten()
-        e_joint, e_cx, e_cy, e_ok = (t.index_select(0, bu).flatten() for t in (joint, cx, cy, ok))
-        first, count = _entry_bins(fr, pe, e_cx, e_cy, w, h, K)
-        count = count.float() * e_ok
-        first = first.float()
-        first = first - K * (first >= K).float()
-        row = (pe.float() * J + e_joint) * (K + 1)  # (pair * J + joint) * (K + 1)
-        # every entry writes its value into the bins of its arc, SPAN bins per block (index math in float32,
-        # exact below 2^24); entries with longer arcs get extra blocks
-        extra = (torch.ceil(count / _SPAN) - 1).clamp_min(0).long()
-        offs = torch.arange(_SPAN, device=dev, dtype=torch.float32)[None]
-        if bool((extra > 0).any()):
-            xid = torch.repeat_interleave(torch.arange(count.numel(), device=dev), extra)
-            xoff = (_ragged_rank(extra, dev).float() + 1) * _SPAN
-            first = torch.cat([first, first[xid]])
-            row = torch.cat([row, row[xid]])
-            e_val = torch.cat([e_val, e_val[xid]])
-            offs = offs + torch.cat([torch.zeros_like(count), xoff])[:, None]
-            count = torch.cat([count, count[xid]])
-        live = (offs < count[:, None]).float()  # (blocks, SPAN)
-        k = first[:, None] + offs * live
-        k = k - K * (k >= K).float()
-        tgt = (row[:, None] + k).long().flatten()
-        src = (e_val[:, None] * live.to(e_val.dtype)).flatten()  # 0 where dead: harmless (values > 0)
-        buf = heatmaps.new_zeros(P * J * (K + 1))  # 0: lines with a sample outside the heatmap (and bin K)
-        buf = torch.scatter_reduce(buf, 0, tgt, src, "amax", include_self=True)
-        yield b, v, u, buf.view(P, J, K + 1).transpose(1, 2), query  # (P, K + 1, J), (P, hw)
+        # (P, n): the selected cells of view u, for every pair (v <- u) of the chunk; padding and cells that no
+        # line samples go to the dump slot 0
+        e_val = value.index_select(0, bu)
+        joint = sel_joint.index_select(0, bu)
+        if "a1" in g:  # cached: every cell's runs of bins for joint 0 (0: none)
+            cell = sel_cell.index_select(0, bu)
+            a1 = g["a1"].gather(1, cell)
+            live = a1.clamp_max(1).mul_(sel_ok.index_select(0, bu))
+            jK = joint.mul_(K)
+            a1 = a1.add_(jK).mul_(live)
+            a2 = g["a2"].gather(1, cell).add_(jK).mul_(live)
+        else:
+            first, count = _cell_arcs(g["fr"], sel_cx.index_select(0, bu), sel_cy.index_select(0, bu), w, h, K)
+            count = count.mul_(sel_okf.index_select(0, bu))
+            row = joint.add_((torch.arange(P, device=dev) * J)[:, None])
+            a1, a2 = _blocks(first, count, row, R, K)
+            del first, count, row
+        top = int(a1.max())
+        n_levels = max(top - 1, 0) // (R * K) + 1
+        dump = n_levels * R * K  # buffer size - 1
+        tgt = torch.cat([a1.flatten(), a2.flatten()])
+        del a1, a2, joint
+        if need_grad:
+            buf = heatmaps.new_zeros(dump + 1)  # 0: lines with a sample outside the heatmap (and bin K)
+        else:
+            buf = _workspace("levels", dump + 1, heatmaps.dtype, dev).zero_()
+        e_val = e_val.flatten()
+        buf.scatter_reduce_(0, tgt, torch.cat([e_val, e_val]), "amax", include_self=True)
+        best = _push_down(buf, n_levels, R, K, inplace=not need_grad).view(P, J, K)
+        best = torch.cat([best, best.new_zeros(P, J, 1)], 2).transpose(1, 2)
+        yield b, v, u, best, query  # (P, K + 1, J), (P, hw)
 
 
 def linemax_fast(
@@ -464,16 +636,30 @@ def linemax_fast(
     valid = check_fusion_inputs(heatmaps, F, valid)
     B, V, J, h, w = heatmaps.shape
     hw = h * w
-    tables, rows = [], torch.full((B * V * V, hw), -1, dtype=torch.long, device=heatmaps.device)
-    offset = 0
-    for b, v, u, best, query in _pair_linemax(heatmaps, F, valid, n_lines, min_value, exact, pair_chunk, max_cells):
+    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, max(1, pair_chunk))
+    rows = scratch.get("rows")
+    tables, offset = [], 0
+    build = rows is None
+    if build:  # every pixel of every ordered pair -> row of the bin tables; the zero row after all tables
+        n_pairs = int(valid.sum())
+        zero_row = n_pairs * ((hw if exact else n_lines) + 1)
+        rows = torch.full((B * V * V, hw), zero_row, dtype=torch.long, device=heatmaps.device)
+    for b, v, u, best, query in _pair_linemax(
+        heatmaps, F, valid, n_lines, min_value, exact, pair_chunk, max_cells, geometry
+    ):
         P, K1 = best.shape[:2]
         tables.append(best.reshape(P * K1, J))
-        rows[(b * V + v) * V + u] = query + offset + (torch.arange(P, device=query.device) * K1)[:, None]
+        if build:
+            qrows = query + offset + (torch.arange(P, device=query.device) * K1)[:, None]
+            rows.index_copy_(0, (b * V + v) * V + u, qrows)
         offset += P * K1
     tables.append(heatmaps.new_zeros(1, J))  # the diagonal and invalid pairs read this zero row
-    rows = torch.where(rows < 0, torch.full_like(rows, offset), rows)
-    out = torch.cat(tables).index_select(0, rows.flatten())  # one gather straight into the output layout
+    if build:
+        assert offset == zero_row
+        rows = rows.view(-1)
+        if not exact:
+            scratch["rows"] = rows
+    out = torch.cat(tables).index_select(0, rows)  # one gather straight into the output layout
     return out.view(B, V, V, h, w, J).permute(0, 1, 2, 5, 3, 4)
 
 
@@ -509,23 +695,36 @@ def epipolar_weighted_sum(
         if not isinstance(wt, Tensor) or tuple(wt.shape) != (B, V, V, J):
             raise ShapeError(f"weights[{i}] must have shape (B, V, V, J) = {(B, V, V, J)}, got {tuple(getattr(wt, 'shape', ()))}")
     nm, hw = len(wl), h * w
-    full = V > 1 and bool(valid.sum() == B * V * (V - 1))
-    if full:  # every target has V - 1 sources, contiguous in the pair order: chunks of whole targets
-        pair_chunk = max(1, pair_chunk // (V - 1)) * (V - 1)
-    parts, sums = [], heatmaps.new_zeros(B * V, hw, nm * J)
-    for b, v, u, best, query in _pair_linemax(heatmaps, F, valid, n_lines, min_value, exact, pair_chunk, max_cells):
+    nmJ, S = nm * J, max(V - 1, 1)
+    chunk = max(1, pair_chunk)
+    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, chunk)
+    bags = scratch.get("bags")
+    build = bags is None
+    if build:  # (target b * V + v, source slot, pixel) -> row of the bin tables; no pair: the zero row
+        zero_row = int(valid.sum()) * ((hw if exact else n_lines) + 1)
+        bags = torch.full((B * V * S, hw), zero_row, dtype=torch.long, device=heatmaps.device)
+    tables, offset = [], 0
+    for b, v, u, best, query in _pair_linemax(
+        heatmaps, F, valid, n_lines, min_value, exact, chunk, max_cells, geometry
+    ):
         P, K1 = best.shape[:2]
-        # weight the (small) bin tables, all weightings side by side, then one gather per pixel
+        # weight the (small) bin tables, all weightings side by side
         wts = torch.cat([wt[b, v, u].to(best.dtype) for wt in wl], -1)  # (P, nm * J)
-        table = (best.repeat(1, 1, nm) * wts[:, None, :]).reshape(P * K1, nm * J)
-        qidx = query + (torch.arange(P, device=query.device) * K1)[:, None]
-        M = table.index_select(0, qidx.flatten()).view(P, hw, nm * J)
-        if full:
-            parts.append(M.view(P // (V - 1), V - 1, hw, nm * J).sum(1))
-        else:
-            sums = sums.index_add(0, b * V + v, M)
-    if full and parts:
-        sums = torch.cat(parts)
-    sums = sums.view(B, V, h, w, nm, J)
-    outs = [sums[..., i, :].permute(0, 1, 4, 2, 3) for i in range(nm)]
+        tables.append((best[:, :, None, :] * wts.view(P, 1, nm, J)).reshape(P * K1, nmJ))
+        if build:
+            slot = u - (u > v).long()
+            rows = query + offset + (torch.arange(P, device=query.device) * K1)[:, None]
+            bags.index_copy_(0, (b * V + v) * S + slot, rows)
+        offset += P * K1
+    tables.append(heatmaps.new_zeros(1, nmJ))
+    if build:
+        assert offset == zero_row
+        bags = bags.view(B * V, S, hw).transpose(1, 2).reshape(B * V * hw, S)
+        if not exact:
+            scratch["bags"] = bags
+    # every pixel of every target view: the sum over its source views in one fused gather-and-sum
+    sums = tnf.embedding_bag(bags, torch.cat(tables), mode="sum")  # (B * V * hw, nm * J)
+    # one transpose to contiguous (B, V, J, h, w) per weighting: later elementwise ops on them run at full speed
+    sums = sums.view(B, V, hw, nm, J).permute(3, 0, 1, 4, 2).contiguous()
+    outs = [sums[i].view(B, V, J, h, w) for i in range(nm)]
     return outs if many else outs[0]

@@ -9,6 +9,8 @@ top-left cell; ``to_image`` maps them back to image pixels through each crop's a
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor
 
@@ -42,6 +44,10 @@ def soft_argmax(
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Windowed soft-argmax (official SoftArgmax2D): softmax, disk around the arg-max, renormalise, expectation.
 
+    Computed as ``exp((H - max) / temperature)`` on the disk only (the softmax's normalisation cancels in the
+    renormalisation; only the ``(2r + 1)^2`` box around the arg-max is read), exponents clamped at -80: the same
+    values as the three steps, to rounding.
+
     Args:
         heatmaps: (*, h, w) heatmaps (fused or not).
         temperature: softmax temperature (official 0.05).
@@ -52,21 +58,48 @@ def soft_argmax(
         joints: (*, 2) expected (x, y) in heatmap pixels (differentiable w.r.t. ``heatmaps``),
         maxval: (*,) heatmap maximum, usable: (*,) bool ``maxval > threshold``.
     """
-    p = heatmap_softmax(heatmaps, temperature)
+    if not isinstance(heatmaps, Tensor) or heatmaps.dim() < 2:
+        raise ShapeError(f"heatmaps must have shape (*, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}")
+    if temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}")
     h, w = heatmaps.shape[-2:]
-    flat = p.flatten(-2)
-    maxval, arg = heatmaps.flatten(-2).max(-1)
-    ys = torch.arange(h, dtype=heatmaps.dtype, device=heatmaps.device)
-    xs = torch.arange(w, dtype=heatmaps.dtype, device=heatmaps.device)
-    gx = xs.repeat(h)  # (hw,)
-    gy = ys.repeat_interleave(w)
+    flat = heatmaps.flatten(-2)
+    maxval, arg = flat.max(-1)
+    dt, dev = heatmaps.dtype, heatmaps.device
+    # softmax, window and renormalisation in one: the softmax's own normalisation cancels in the renormalisation.
+    # Exponents are clamped at -80 (exp(-80) ~ 2e-35 next to the peak's 1: no visible change), because torch.exp
+    # is ~100x slower on arguments whose result underflows.
+    R = -1 if radius is None else math.floor(radius)
+    if R >= 0 and (2 * R + 1) ** 2 < h * w:
+        # only the (2R + 1)^2 box around the arg-max can be inside the disk: gather it
+        off = torch.arange(-R, R + 1, device=dev)
+        ay = torch.div(arg, w, rounding_mode="floor").unsqueeze(-1)  # (*, 1)
+        ax = (arg % w).unsqueeze(-1)
+        py = (ay + off).unsqueeze(-1)  # (*, 2R+1, 1)
+        px = (ax + off).unsqueeze(-2)  # (*, 1, 2R+1)
+        inside = (py >= 0) & (py < h) & (px >= 0) & (px < w)
+        inside = inside & ((off * off).unsqueeze(-1) + (off * off).unsqueeze(0) <= radius * radius)
+        idx = (py.clamp(0, h - 1) * w + px.clamp(0, w - 1)).flatten(-2)  # (*, (2R+1)^2)
+        vals = flat.gather(-1, idx)
+        z = (vals - maxval.unsqueeze(-1)).mul_(1.0 / temperature).clamp_min_(-80.0)
+        e = torch.exp(z) * inside.flatten(-2).to(dt)
+        total = e.sum(-1).clamp_min(torch.finfo(dt).tiny)
+        joints = torch.stack([(e * px.expand_as(inside).flatten(-2).to(dt)).sum(-1),
+                              (e * py.expand_as(inside).flatten(-2).to(dt)).sum(-1)], -1) / total.unsqueeze(-1)
+        return joints, maxval, maxval > threshold
+    z = (flat - maxval.unsqueeze(-1)).mul_(1.0 / temperature).clamp_min_(-80.0)
+    e = torch.exp(z).view(heatmaps.shape)
+    ys = torch.arange(h, dtype=dt, device=dev)
+    xs = torch.arange(w, dtype=dt, device=dev)
     if radius is not None:
-        ax = (arg % w).to(heatmaps.dtype).unsqueeze(-1)
-        ay = torch.div(arg, w, rounding_mode="floor").to(heatmaps.dtype).unsqueeze(-1)
-        disk = ((gx - ax) ** 2 + (gy - ay) ** 2 <= radius * radius).to(flat.dtype)
-        flat = flat * disk
-    flat = flat / flat.sum(-1, keepdim=True).clamp_min(torch.finfo(flat.dtype).tiny)
-    joints = torch.stack([(flat * gx).sum(-1), (flat * gy).sum(-1)], -1)
+        ax = (arg % w).to(dt).unsqueeze(-1)
+        ay = torch.div(arg, w, rounding_mode="floor").to(dt).unsqueeze(-1)
+        d2 = ((ys - ay) ** 2).unsqueeze(-1) + ((xs - ax) ** 2).unsqueeze(-2)  # (*, h, w)
+        e = e * (d2 <= radius * radius).to(e.dtype)
+    sx = e.sum(-2)  # (*, w)
+    sy = e.sum(-1)  # (*, h)
+    total = sx.sum(-1).clamp_min(torch.finfo(e.dtype).tiny)
+    joints = torch.stack([(sx * xs).sum(-1), (sy * ys).sum(-1)], -1) / total.unsqueeze(-1)
     return joints, maxval, maxval > threshold
 
 

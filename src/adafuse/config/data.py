@@ -1,0 +1,133 @@
+"""Defaults for the synthetic dataset generator (``adafuse generate``) and the dataset loader.
+
+Every random choice of the generator is drawn from ``numpy.random.default_rng((seed, sequence, ...))``, so the
+same config gives identical annotations whatever the number of workers or interruptions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """A camera rig around the person.
+
+    The named rig ``occlusion-person`` is the paper's: 8 cameras every 45 degrees on a 2 m circle, alternating
+    0.9 m and 2.3 m high, all looking at the person. The other fields make parametric rigs.
+
+    Attributes:
+        name: label stored in the annotations.
+        n_cameras: number of views.
+        radius: circle radius in metres; ``radius_jitter`` adds uniform +- metres per camera.
+        heights: camera heights in metres, cycled over the cameras (0.9, 2.3, 0.9, ...).
+        height_jitter: uniform +- metres per camera.
+        azimuth_offset_deg: azimuth of camera 0 (degrees, around the vertical axis).
+        random_azimuth: draw the azimuth of camera 0 per sequence.
+        azimuth_jitter_deg: uniform +- degrees per camera (0: evenly spaced).
+        target_height: height of the point the cameras look at (metres above the floor).
+        look_jitter: uniform +- metres of the look-at point per camera.
+        roll_jitter_deg: uniform +- degrees of roll per camera.
+        fov_deg: horizontal field of view of the undistorted image (degrees), ``fov_jitter_deg`` +- per camera.
+        principal_jitter: uniform +- fraction of the image size of the principal point offset.
+        aspect: image height / width.
+        distortion: OpenCV k1, k2, p1, p2, k3 for every camera; ``distortion_jitter`` scales a uniform +- draw
+            of (k1, k2, p1, p2, k3) = jitter * (0.2, 0.05, 0.002, 0.002, 0.0).
+    """
+
+    name: str = "occlusion-person"
+    n_cameras: int = 8
+    radius: float = 2.0
+    radius_jitter: float = 0.0
+    heights: tuple[float, ...] = (0.9, 2.3)
+    height_jitter: float = 0.0
+    azimuth_offset_deg: float = 0.0
+    random_azimuth: bool = False
+    azimuth_jitter_deg: float = 0.0
+    target_height: float = 0.9
+    look_jitter: float = 0.0
+    roll_jitter_deg: float = 0.0
+    fov_deg: float = 75.0
+    fov_jitter_deg: float = 0.0
+    principal_jitter: float = 0.0
+    aspect: float = 1.0
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    distortion_jitter: float = 0.0
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Room and furniture occluders.
+
+    Attributes:
+        room_half_size: (min, max) half width of the square-ish room in metres (cameras are inside it).
+        wall_height: metres.
+        n_between: (min, max) occluders placed between the person and a randomly chosen camera.
+        n_elsewhere: (min, max) occluders placed at random in the room (clutter, background).
+        between_gap: (min, max) metres between an in-between occluder and the farthest reach of the person's
+            sequence towards that camera (plus ``clearance``).
+        clearance: minimum horizontal distance in metres between an occluder and any body point of the
+            sequence (and any camera), so nothing intersects.
+        kinds: furniture kinds to draw from.
+        between_kinds: kinds for the in-between occluders; ``between_max_height`` metres caps their height (tall
+            ones hide the whole person, which the paper's scenes rarely do).
+    """
+
+    room_half_size: tuple[float, float] = (3.0, 4.5)
+    wall_height: float = 3.0
+    n_between: tuple[int, int] = (2, 3)
+    n_elsewhere: tuple[int, int] = (1, 3)
+    between_gap: tuple[float, float] = (0.0, 0.5)
+    clearance: float = 0.12
+    kinds: tuple[str, ...] = ("sofa", "desk", "chair", "cabinet", "box", "table")
+    between_kinds: tuple[str, ...] = ("sofa", "desk", "cabinet", "box")
+    between_max_height: float = 1.5
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    """``adafuse generate`` settings.
+
+    Attributes:
+        seed: the only source of randomness.
+        frames: number of multi-view frames.
+        sequence_length: frames per sequence (one subject, scene, rig and motion segment each).
+        fps: (min, max) sampling rate of a sequence's frames from the 30-60 Hz mocap, frames per second.
+        size: image width in pixels (height = size * rig.aspect).
+        body: ``mesh`` (realistic skinned bodies) or ``capsule`` (fast primitives, for tests).
+        occlusion_threshold: metres; a joint is occluded in a view when the rendered depth at its pixel differs
+            from its own depth by more than this (the paper's 0.30 m).
+        val_fraction: fraction of the sequences put in the validation split (by sequence).
+        person_offset: metres; uniform +- horizontal offset of the person's mean position from the rig centre.
+        jpeg_quality: 0-100.
+        depth: also write depth maps (16-bit PNG, millimetres).
+        rig: the camera rig.
+        scene: the room and occluders.
+    """
+
+    seed: int = 0
+    frames: int = 2000
+    sequence_length: int = 20
+    fps: tuple[float, float] = (10.0, 25.0)
+    size: int = 256
+    body: str = "mesh"
+    occlusion_threshold: float = 0.30
+    val_fraction: float = 0.25
+    person_offset: float = 0.25
+    jpeg_quality: int = 90
+    depth: bool = False
+    rig: RigConfig = field(default_factory=RigConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+
+
+# Named rigs for ``--rig NAME`` (anything else is read as a TOML/YAML file of RigConfig fields).
+RIGS: dict[str, RigConfig] = {
+    "occlusion-person": RigConfig(),
+    "ring4": RigConfig(name="ring4", n_cameras=4, heights=(1.6,), radius=2.5, random_azimuth=True),
+    "ring6": RigConfig(name="ring6", n_cameras=6, heights=(1.2, 2.0), radius=2.5, random_azimuth=True),
+    "random": RigConfig(
+        name="random", n_cameras=6, radius=2.6, radius_jitter=0.6, heights=(1.5,), height_jitter=1.0,
+        random_azimuth=True, azimuth_jitter_deg=20.0, look_jitter=0.2, roll_jitter_deg=3.0, fov_deg=70.0,
+        fov_jitter_deg=10.0, principal_jitter=0.03, distortion_jitter=1.0,
+    ),
+}

@@ -1,0 +1,1 @@
+"""Synthetic dataset generation (``adafuse generate``): motion, bodies, scenes, rigs, rendering, labels."""

@@ -1,0 +1,81 @@
+"""Realistic bodies: retargeting keeps bone lengths, follows the DeepMimic limb directions, keeps the feet on the
+floor, and the joints lie inside the rendered body."""
+
+import numpy as np
+import pytest
+
+from adafuse.data.generate import mesh_body, motion
+from adafuse.data.joints import OCCLUSION_PERSON, OCCLUSION_PERSON_BONES
+
+if mesh_body.asset_path() is None:
+    pytest.skip("no body assets (python -m adafuse.data.generate.mesh_body needs anny)", allow_module_level=True)
+
+LIMBS = [(1, 2), (2, 3), (4, 5), (5, 6), (9, 10), (10, 11), (12, 13), (13, 14)]
+
+
+@pytest.fixture(scope="module")
+def assets():
+    return mesh_body.load_assets()
+
+
+@pytest.mark.parametrize("clip", ["walk", "cartwheel", "getup_faceup"])
+def test_retargeting(assets, clip):
+    c = motion.load_clip(clip)
+    pose = motion.forward_kinematics(c.frames[::10])
+    body = mesh_body.MeshBody(np.random.default_rng(7), assets=assets)
+    bf = body.frames(pose)
+    j = bf.joints
+    assert j.shape == (len(pose.positions), 15, 3)
+    for a, b in OCCLUSION_PERSON_BONES:
+        length = np.linalg.norm(j[:, a] - j[:, b], axis=-1)
+        assert length.max() - length.min() < 1e-9, (OCCLUSION_PERSON[a], OCCLUSION_PERSON[b])
+    dm = pose.joints15()
+    for a, b in LIMBS:  # the limbs point where DeepMimic's point
+        u, v = j[:, b] - j[:, a], dm[:, b] - dm[:, a]
+        cos = (u * v).sum(-1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+        assert cos.min() > 0.9999, (OCCLUSION_PERSON[a], OCCLUSION_PERSON[b])
+    low = np.array([bf.mesh(i).vertices[:, 2].min() for i in range(len(j))])
+    assert np.percentile(low, 5) > -0.02 and np.percentile(low, 5) < 0.02  # touches the floor, not below
+    # each joint is inside the body: within 25 cm of the surface, with vertices on all sides
+    for i in range(0, len(j), 5):
+        v = bf.mesh(i).vertices
+        d = np.linalg.norm(v[None] - j[i][:, None], axis=-1)
+        assert d.min(1).max() < 0.25
+        for k in range(15):
+            near = v[d[k] < 0.3] - j[i, k]
+            assert (near.max(0) > 0).all() and (near.min(0) < 0).all(), OCCLUSION_PERSON[k]
+
+
+def test_bodies_vary(assets):
+    heights = assets.vertices[:, :, 2].max(1) - assets.vertices[:, :, 2].min(1)
+    assert heights.max() - heights.min() > 0.15
+    colors = {tuple(mesh_body.MeshBody(np.random.default_rng(s), assets=assets).color[0]) for s in range(6)}
+    assert len(colors) == 6
+
+
+def test_mesh_body_frames_label_the_person():
+    pytest.importorskip("moderngl")
+    from adafuse.config.data import GenerateConfig
+    from adafuse.data.generate import generator
+    from adafuse.data.generate.mesh import PERSON_ID, Mesh
+    from adafuse.data.generate.render import Renderer
+
+    cfg = GenerateConfig(seed=11, frames=2, sequence_length=2, size=96, body="mesh")
+    seq = generator.plan(cfg)[0]
+    st = generator.setup_sequence(cfg, seq)
+    r = Renderer(96, 96)
+    hits = total = 0
+    for k in range(seq.n_frames):
+        r.upload(Mesh.concat([st.scene.mesh, st.body_frames.mesh(k)]))
+        _, depth, ids = r.render(st.cams, st.scene.light_dir, st.scene.ambient)
+        j2d, jc = generator.project(st.cams, st.body_frames.joints[k])
+        inside, occ, d = generator.occlusion_labels(j2d, jc, depth, cfg.occlusion_threshold)
+        vis = inside & ~occ
+        uv = np.floor(j2d + 0.5).astype(int)
+        v_idx, j_idx = np.nonzero(vis)
+        hits += int((ids[v_idx, uv[v_idx, j_idx, 1], uv[v_idx, j_idx, 0]] == PERSON_ID).sum())
+        total += len(v_idx)
+        # the surface at a visible joint's pixel is in front of the joint (the joint is inside the body)
+        assert (d[vis] <= jc[..., 2][vis] + 1e-3).mean() > 0.97
+    r.release()
+    assert total > 100 and hits / total > 0.97

@@ -1,0 +1,67 @@
+"""``adafuse bench backbone [--json] [--quick]``: per-view inference time of the two backbones.
+
+Each figure is the median over repeats of one ``Backbone.predict`` call on V views of 640 x 480 images (crop,
+network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBaseline at its shipped CPU setting
+(ResNet-18 width 32, 128 px -> 32 x 32) and at the paper's (ResNet-50, 256 px -> 64 x 64), random weights (speed
+does not depend on them); BlazePose full (and lite/heavy when cached) through ai-edge-litert. The goal is the
+pretrained model at <= 30 ms per view on this 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+
+GOAL_MS = 30.0
+
+
+def _time(fn, repeats: int) -> float:
+    fn()  # warm-up (allocations, XNNPACK delegate)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1000
+
+
+def run(args: argparse.Namespace) -> dict:
+    from adafuse.models import store
+    from adafuse.models.simplebaseline import PoseResNet, SimpleBaseline
+
+    quick = bool(getattr(args, "quick", False))
+    torch.manual_seed(getattr(args, "seed", 0))
+    V = 4
+    repeats = 3 if quick else 10
+    images = torch.randint(0, 256, (1, V, 480, 640, 3), dtype=torch.uint8)
+    boxes = torch.tensor([250.0, 80.0, 390.0, 420.0]).expand(1, V, 4)
+    out: dict = {"views_per_call": V, "repeats": repeats, "threads": torch.get_num_threads(), "goal_pretrained_ms_per_view": GOAL_MS}
+
+    settings = {"simplebaseline": (18, 32, 128, 128), "simplebaseline_r50_256": (50, 64, 256, 256)}
+    for key, (depth, width, dc, size) in settings.items():
+        if quick and key != "simplebaseline":
+            continue
+        bb = SimpleBaseline(PoseResNet(depth, 15, width, dc).eval(), (size, size))
+        out[f"{key}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+    for variant in ("full", "lite", "heavy"):
+        name = f"blazepose-{variant}"
+        if store.status(name) != "ok":
+            out[f"pretrained_{variant}_ms_per_view"] = None
+            continue
+        from adafuse.models.pretrained import BlazePose
+
+        bb = BlazePose(variant, num_threads=max(torch.get_num_threads(), 1))
+        out[f"pretrained_{variant}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+        if variant == "full":
+            crop = torch.rand(1, 3, 256, 256)
+            out["pretrained_invoke_ms"] = _time(lambda: bb.raw_heatmaps(crop), repeats)
+    out["pretrained_ms_per_view"] = out.get("pretrained_full_ms_per_view")
+    if out["pretrained_ms_per_view"] is None:
+        out["pretrained_note"] = f"blazepose-full not cached: run {store.fetch_command('blazepose-full')}"
+    else:
+        out["pretrained_meets_goal"] = out["pretrained_ms_per_view"] <= GOAL_MS
+        out["ratio_pretrained_to_simplebaseline"] = out["pretrained_ms_per_view"] / out["simplebaseline_ms_per_view"]
+    return out

@@ -1,0 +1,219 @@
+"""SimpleBaseline (Xiao et al. 2018), the paper's 2D backbone: a ResNet, three 4x4 stride-2 deconvolutions, a 1x1
+head giving one heatmap per joint (stride 4: a 256 x 256 crop gives 64 x 64 heatmaps). Randomly initialised; the
+ResNet is written here (torchvision is not used), with an optional width multiplier for small CPU models.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import torch
+from torch import Tensor, nn
+
+from adafuse.data.joints import OCCLUSION_PERSON
+from adafuse.errors import ConfigError, MissingDependencyError
+from adafuse.models.base import Backbone, HeatmapOutput
+from adafuse.models.crops import crop_boxes, input_to_heatmap
+
+SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[1] / "assets" / "backbone-cpu" / "model.pt"
+
+# ImageNet statistics (the usual input normalisation; kept although the network is trained from scratch).
+MEAN = (0.485, 0.456, 0.406)
+STD = (0.229, 0.224, 0.225)
+
+
+class BasicBlock(nn.Module):
+    expansion = 1
+
+    def __init__(self, cin: int, planes: int, stride: int = 1) -> None:
+        super().__init__()
+        self.conv1 = nn.Conv2d(cin, planes, 3, stride, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.relu = nn.ReLU(inplace=True)
+        self.down = None
+        if stride != 1 or cin != planes:
+            self.down = nn.Sequential(nn.Conv2d(cin, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
+
+    def forward(self, x: Tensor) -> Tensor:
+        out = self.relu(self.bn1(self.conv1(x)))
+        out = self.bn2(self.conv2(out))
+        return self.relu(out + (x if self.down is None else self.down(x)))
+
+
+class Bottleneck(nn.Module):
+    expansion = 4
+
+    def __init__(self, cin: int, planes: int, stride: int = 1) -> None:
+        super().__init__()
+        cout = planes * self.expansion
+        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
+        self.bn1 = nn.BatchNorm2d(planes)
+        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)
+        self.bn2 = nn.BatchNorm2d(planes)
+        self.conv3 = nn.Conv2d(planes, cout, 1, bias=False)
+        self.bn3 = nn.BatchNorm2d(cout)
+        self.relu = nn.ReLU(inplace=True)
+        self.down = None
+        if stride != 1 or cin != cout:
+            self.down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
+
+    def forward(self, x: Tensor) -> Tensor:
+        out = self.relu(self.bn1(self.conv1(x)))
+        out = self.relu(self.bn2(self.conv2(out)))
+        out = self.bn3(self.conv3(out))
+        return self.relu(out + (x if self.down is None else self.down(x)))
+
+
+RESNETS: dict[int, tuple[type[nn.Module], tuple[int, int, int, int]]] = {
+    18: (BasicBlock, (2, 2, 2, 2)),
+    34: (BasicBlock, (3, 4, 6, 3)),
+    50: (Bottleneck, (3, 4, 6, 3)),
+    101: (Bottleneck, (3, 4, 23, 3)),
+    152: (Bottleneck, (3, 8, 36, 3)),
+}
+
+
+class ResNet(nn.Module):
+    """ResNet trunk (no pooling head): (N, 3, H, W) -> (N, C, H/32, W/32), C = 8 * width * expansion."""
+
+    def __init__(self, depth: int = 50, width: int = 64) -> None:
+        super().__init__()
+        if depth not in RESNETS:
+            raise ConfigError(f"model.depth must be one of {sorted(RESNETS)}, got {depth!r}")
+        if width < 4:
+            raise ConfigError(f"model.width must be >= 4, got {width!r}")
+        block, layers = RESNETS[depth]
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, width, 7, 2, 3, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
+        )
+        stages, cin = [], width
+        for i, n in enumerate(layers):
+            planes = width * 2**i
+            blocks = []
+            for b in range(n):
+                blocks.append(block(cin, planes, 2 if (b == 0 and i > 0) else 1))
+                cin = planes * block.expansion
+            stages.append(nn.Sequential(*blocks))
+        self.stages = nn.Sequential(*stages)
+        self.out_channels = cin
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+        for m in self.modules():  # zero-init the last BN of each residual branch: trains faster from scratch
+            if isinstance(m, Bottleneck):
+                nn.init.zeros_(m.bn3.weight)
+            elif isinstance(m, BasicBlock):
+                nn.init.zeros_(m.bn2.weight)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.stages(self.stem(x))
+
+
+class PoseResNet(nn.Module):
+    """SimpleBaseline network: (N, 3, H, W) float crops in [0, 1] -> (N, J, H/4, W/4) heatmaps.
+
+    Args:
+        depth: ResNet depth (18, 34, 50, 101, 152).
+        num_joints: heatmap channels.
+        width: ResNet base width (64 in the paper; smaller for CPU models).
+        deconv_channels: channels of each deconvolution (256 in the paper).
+        num_deconv: number of 4x4 stride-2 deconvolutions (3 in the paper: stride 32 -> 4).
+    """
+
+    def __init__(self, depth: int = 50, num_joints: int = len(OCCLUSION_PERSON), width: int = 64,
+                 deconv_channels: int = 256, num_deconv: int = 3) -> None:
+        super().__init__()
+        self.backbone = ResNet(depth, width)
+        layers, cin = [], self.backbone.out_channels
+        for _ in range(num_deconv):
+            layers += [
+                nn.ConvTranspose2d(cin, deconv_channels, 4, 2, 1, output_padding=0, bias=False),
+                nn.BatchNorm2d(deconv_channels),
+                nn.ReLU(inplace=True),
+            ]
+            cin = deconv_channels
+        self.deconv = nn.Sequential(*layers)
+        self.head = nn.Conv2d(cin, num_joints, 1)
+        for m in self.deconv.modules():
+            if isinstance(m, nn.ConvTranspose2d):
+                nn.init.normal_(m.weight, std=0.001)
+            elif isinstance(m, nn.BatchNorm2d):
+                nn.init.ones_(m.weight)
+                nn.init.zeros_(m.bias)
+        nn.init.normal_(self.head.weight, std=0.001)
+        nn.init.zeros_(self.head.bias)
+        self.register_buffer("mean", torch.tensor(MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(STD).view(1, 3, 1, 1), persistent=False)
+        self.stride = 2 ** (5 - num_deconv)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = (x - self.mean) / self.std
+        return self.head(self.deconv(self.backbone(x)))
+
+
+class SimpleBaseline(Backbone):
+    """``Backbone`` around a ``PoseResNet``: crops each view by its box, runs the network, returns the affines.
+
+    Args:
+        net: the network (eval mode is set by ``predict``).
+        input_size: (width, height) of the crops.
+        padding: box padding factor of the crops.
+        joint_names: names of the heatmap channels.
+        batch_size: views per forward pass (bounds memory).
+    """
+
+    def __init__(self, net: PoseResNet, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
+                 joint_names: Sequence[str] = OCCLUSION_PERSON, batch_size: int = 64) -> None:
+        self.net = net
+        self.input_size = (int(input_size[0]), int(input_size[1]))
+        self.heatmap_size = (self.input_size[0] // net.stride, self.input_size[1] // net.stride)
+        self.padding = padding
+        self.joint_names = tuple(joint_names)
+        self.batch_size = batch_size
+
+    @classmethod
+    def from_checkpoint(cls, path, **kwargs) -> "SimpleBaseline":
+        """Load a checkpoint written by ``adafuse train backbone`` (``model.pt`` or ``last.pt``)."""
+        from adafuse.config.backbone import BackboneConfig
+        from adafuse.config.base import merge_config
+        from adafuse.train.checkpoint import load
+
+        ckpt = load(path)
+        cfg = merge_config(BackboneConfig(), ckpt["config"])
+        net = build_network(cfg)
+        net.load_state_dict(ckpt["model"])
+        return cls(net, cfg.input_size, cfg.box_padding, **kwargs)
+
+    @classmethod
+    def shipped(cls, **kwargs) -> "SimpleBaseline":
+        """The checkpoint shipped in the package (``adafuse/assets/backbone-cpu/model.pt``, trained with
+        ``configs/backbone-cpu.toml`` on the synthetic default dataset)."""
+        path = SHIPPED_CHECKPOINT
+        if not path.is_file():
+            raise MissingDependencyError(
+                f"the shipped backbone checkpoint {path} is missing; train one: adafuse train backbone --config "
+                "configs/backbone-cpu.toml, then copy runs/backbone-cpu/model.pt there"
+            )
+        return cls.from_checkpoint(path, **kwargs)
+
+    @torch.no_grad()
+    def predict(self, images: Tensor, boxes: Tensor) -> HeatmapOutput:
+        self.net.eval()
+        B, V = images.shape[:2]
+        crops, A = crop_boxes(images, boxes, self.input_size, self.padding)
+        flat = crops.flatten(0, 1)
+        hm = torch.cat([self.net(flat[i : i + self.batch_size]) for i in range(0, flat.shape[0], self.batch_size)])
+        affine = input_to_heatmap(self.input_size, self.heatmap_size, A.dtype) @ A
+        return HeatmapOutput(hm.unflatten(0, (B, V)), affine)
+
+
+def build_network(cfg) -> PoseResNet:
+    """The ``PoseResNet`` of a ``BackboneConfig``."""
+    m = cfg.model
+    return PoseResNet(m.depth, m.num_joints, m.width, m.deconv_channels, m.num_deconv)

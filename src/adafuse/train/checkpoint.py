@@ -1,0 +1,44 @@
+"""Atomic, resumable checkpoints shared by the backbone and fusion trainers.
+
+``save_atomic`` writes to a temporary file in the target's folder, flushes it to disk and renames it over the
+target (``os.replace``), so a crash never leaves a half-written checkpoint: the file is the old one or the new one.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+def save_atomic(obj: Any, path: str | os.PathLike) -> Path:
+    """``torch.save(obj)`` to ``path`` atomically (parent folders are created). Returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(obj, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load(path: str | os.PathLike, map_location: str | torch.device = "cpu", weights_only: bool = True) -> Any:
+    """Load a checkpoint written by ``save_atomic``.
+
+    Only tensors, numbers, strings and containers of them are accepted (``weights_only``), so loading a file
+    from elsewhere cannot run code. A missing file raises ``FileNotFoundError`` naming it.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    return torch.load(path, map_location=map_location, weights_only=weights_only)

@@ -77,14 +77,3 @@ def test_bad_shapes(tmp_path):
         export.write_trc(tmp_path / "a.trc", np.zeros((3, 5, 2)), NAMES, 60)
     with pytest.raises(ShapeError, match="names"):
         export.write_c3d(tmp_path / "a.c3d", np.zeros((3, 4, 3)), NAMES, 60)
-
-
-def test_atomic_write_leaves_nothing_on_failure(tmp_path):
-    target = tmp_path / "out.txt"
-    target.write_text("old")
-    with pytest.raises(RuntimeError):
-        with export.atomic_open(target, "w") as f:
-            f.write("new")
-            raise RuntimeError("boom")
-    assert target.read_text() == "old"
-    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]

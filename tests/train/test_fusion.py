@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from adafuse.cli import main as cli_main
+from adafuse.config.fusion import FusionConfig
 from adafuse.config.train import CacheConfig, FusionTrainConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError, ConfigError
 from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
@@ -142,7 +143,7 @@ def test_joint_finetuning_trains_backbone_with_frozen_bn(tmp_path):
     write_annotations(samples[3:], tmp_path / "ds", "val", images=True)
     cfg = FusionTrainConfig(data=str(tmp_path / "ds"), backbone=str(tmp_path / "bb.pt"), out=str(tmp_path / "run"),
                             epochs=1, batch_size=2, finetune_backbone=True, backbone_lr=1e-2, val_frames=1,
-                            fusion=TF.FusionConfig(sigma=1.0))
+                            fusion=FusionConfig(sigma=1.0))
     res = TF.train(cfg, progress=False)
     assert res["metrics"]["epoch"] == 0 and "val_adafuse_mpjpe_mm" in res["metrics"]  # None: an untrained net
     tuned = SimpleBaseline.from_checkpoint(res["backbone"]).net.state_dict()

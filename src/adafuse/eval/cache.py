@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
@@ -30,29 +28,13 @@ from adafuse.config.train import CacheConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.eval.pseudo import gt_noisy_heatmaps
 from adafuse.geometry.camera import Cameras
+from adafuse.io.atomic import write_text_atomic
 from adafuse.train.checkpoint import save_atomic
 
 CACHE_VERSION = 1
 GT_NOISY = "gt-noisy"
 _ANNOT = ("joints_world", "joints_2d", "in_image", "occluded", "box")
 _CAM = ("K", "R", "t", "dist", "size")
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write a text file into a temp file in the same folder, then ``os.replace`` (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 # ---- batches ------------------------------------------------------------------------------------------------------
@@ -302,7 +284,7 @@ def build_cache(
     meta_file = out / "meta.json"
     if meta_file.exists() and json.loads(meta_file.read_text())["frames"] >= n:
         return out  # a cache of at least the frames asked for: ``load_cache(folder, n)`` takes the first n
-    atomic_write_text(stamp, json.dumps(ident, indent=1, sort_keys=True))
+    write_text_atomic(stamp, json.dumps(ident, indent=1, sort_keys=True))
     # Shards are named by their frame range, so a cache grown to more frames keeps its full shards.
     shards = [(s, min(s + cfg.shard_size, n)) for s in range(0, n, cfg.shard_size)]
     names = [f"shard_{s0:06d}_{s1:06d}.pt" for s0, s1 in shards]
@@ -317,7 +299,7 @@ def build_cache(
         data = predict_frames(samples, predict, range(s0, s1), cfg.batch_size, need_images, bar.update)
         save_atomic(data, out / name)
     bar.close()
-    atomic_write_text(meta_file, json.dumps(dict(ident, frames=n, shards=names), indent=1, sort_keys=True))
+    write_text_atomic(meta_file, json.dumps(dict(ident, frames=n, shards=names), indent=1, sort_keys=True))
     return out
 
 

@@ -10,7 +10,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from adafuse.eval.cache import atomic_write_text
+from adafuse.io.atomic import write_text_atomic
 from adafuse.eval.methods import LABELS
 
 GOAL_RATIO = 0.35  # AdaFuse MPJPE <= 0.35 x NoFuse
@@ -259,10 +259,10 @@ def write_report(results: dict, out_dir: str | Path, json_path: str | Path | Non
     results = dict(results, goals=goals(results))
     plots = plot_all(results, out)
     text = json.dumps(results, indent=1)
-    atomic_write_text(out / "results.json", text)
-    atomic_write_text(out / "report.md", markdown(results, plots))
+    write_text_atomic(out / "results.json", text)
+    write_text_atomic(out / "report.md", markdown(results, plots))
     paths = {"report": out / "report.md", "json": out / "results.json", **{k: out / v for k, v in plots.items()}}
     if json_path:
-        atomic_write_text(Path(json_path), text)
+        write_text_atomic(Path(json_path), text)
         paths["json_extra"] = Path(json_path)
     return paths

@@ -11,6 +11,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 from importlib import resources
 from pathlib import Path
@@ -37,12 +39,14 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def _split_with_frames(data: Path) -> str:
+    """The split holding most of the rendered frames (a short clip may fall in one split only)."""
     index = json.loads((data / "index.json").read_text())
-    counts = (index.get("splits") or {})
-    for split in ("val", "train"):
-        if counts.get(split):
-            return split
-    return "val"
+    counts: dict[str, int] = {}
+    for seq in index.get("sequences", []):
+        counts[seq["split"]] = counts.get(seq["split"], 0) + int(seq["n_frames"])
+    if not counts:
+        raise AdafuseError(f"{data / 'index.json'} lists no sequences; was the clip rendered?")
+    return max(sorted(counts), key=counts.get)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -54,25 +58,29 @@ def main(args: argparse.Namespace) -> int:
     quiet = ["--no-progress"] if args.quiet else []
     print(f"adafuse demo: 1/3 rendering {args.frames} frames x 8 views with occluders into {data}")
     rc = cli(["generate", "--out", str(data), "--frames", str(args.frames), "--seed", str(args.seed),
-              "--body", args.body, "--stats", *quiet])
+              "--body", args.body, *quiet])
     if rc:
         return rc
     split = _split_with_frames(data)
-    print(f"adafuse demo: 2/3 backbone + five fusion methods + triangulation on the {split} frames")
-    rc = cli(["evaluate", "--data", str(data), "--backbone", str(backbone), "--fusion", str(weight_net),
-              "--out", str(report), "--split", split, "--no-sweep", *(["--quiet"] if args.quiet else [])])
+    print(f"adafuse demo: 2/3 backbone + five fusion methods + triangulation (a scene of seed {args.seed}, "
+          "not one of the training scenes)")
+    with contextlib.redirect_stdout(io.StringIO()):  # its JSON summary; the table below says the same
+        rc = cli(["evaluate", "--data", str(data), "--backbone", str(backbone), "--fusion", str(weight_net),
+                  "--out", str(report), "--split", split, "--no-sweep", *(["--quiet"] if args.quiet else [])])
     if rc:
         return rc
     _write_calibration(data, out / "calibration.toml")
     results = json.loads((report / "results.json").read_text())
     print("adafuse demo: 3/3 results against the ground truth "
           f"({results['settings']['frames']} frames, {results['settings']['views']} views)")
-    print(f"  {'method':<14} {'MPJPE mm':>9} {'PCKh@0.5 all':>13} {'occluded':>9} {'median 2D px':>13}")
+    print(f"  {'method':<14} {'MPJPE mm':>9} {'PCKh@0.5 all':>13} {'PCKh@0.5 occluded':>18}")
     for name in METHODS:
         m = results["methods"].get(name)
         if m:
             print(f"  {name:<14} {_fmt(m.get('mpjpe_mm'), 1):>9} {_fmt(m.get('pckh_all'), 3):>13} "
-                  f"{_fmt(m.get('pckh_occluded'), 3):>9} {_fmt(m.get('median_px_all', m.get('median_2d_px')), 2):>13}")
+                  f"{_fmt(m.get('pckh_occluded'), 3):>18}")
+    print("  (MPJPE: protocol 1, mean over triangulated joints; PCKh@0.5 with the paper's head length of 2.5 % of the\n"
+          "   box width, about 1 px on these 256 px images, so the report also gives PCKh at 1, 2 and 4 head lengths)")
     print(f"  report: {report / 'report.md'}  (JSON {report / 'results.json'}, plots {report}/*.png)")
     print(f"  the rig's calibration: {out / 'calibration.toml'}  (for `adafuse infer --calib ...`)")
     return 0

@@ -535,7 +535,7 @@ def plot_3d(path: Path, joints: np.ndarray, centers: np.ndarray | None, names: S
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    from adafuse.io.export import atomic_open
+    from adafuse.io.atomic import atomic_open
 
     fig = plt.figure(figsize=(14, 7))
     good = np.flatnonzero(np.isfinite(joints).all(-1).sum(-1) >= joints.shape[1] // 2)
@@ -959,7 +959,7 @@ def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: I
                     reader: FrameReader | None) -> dict[str, str]:
     import cv2
 
-    from adafuse.io.export import atomic_open
+    from adafuse.io.atomic import atomic_open
 
     folder.mkdir(parents=True, exist_ok=True)
     T, V = len(result.frames), len(result.camera_names)

@@ -6,18 +6,15 @@ and ``names``: J marker names. TRC and C3D may change the up axis (``up="y"`` fo
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
-import os
 import struct
-import tempfile
 from pathlib import Path
-from typing import Any, Iterator, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from adafuse.errors import ShapeError
+from adafuse.io.atomic import atomic_open
 
 # Marker names for OpenSim/Pose2Sim users (Pose2Sim's own names where the joint is the same keypoint).
 MARKER_NAMES: dict[str, str] = {
@@ -25,25 +22,6 @@ MARKER_NAMES: dict[str, str] = {
     "lankle": "LAnkle", "belly": "Spine", "neck": "Neck", "lshoulder": "LShoulder", "lelbow": "LElbow",
     "lwrist": "LWrist", "rshoulder": "RShoulder", "relbow": "RElbow", "rwrist": "RWrist",
 }
-
-
-@contextlib.contextmanager
-def atomic_open(path: str | Path, mode: str = "w") -> Iterator[io.IOBase]:
-    """Open a temporary file beside ``path``; on success it replaces ``path`` (``os.replace``), else is removed."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600 files; give the usual permissions
-    try:
-        with os.fdopen(fd, mode) as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
 
 
 def _check(joints: np.ndarray, names: Sequence[str]) -> np.ndarray:

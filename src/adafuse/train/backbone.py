@@ -41,6 +41,7 @@ from adafuse.models.codec import encode
 from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap, random_augmentation
 from adafuse.models.evaluate import PCKhAccumulator, heatmaps_to_image, pckh_hits  # noqa: F401 (re-exported)
 from adafuse.models.simplebaseline import build_network
+from adafuse.io.atomic import write_text_atomic
 from adafuse.train.checkpoint import load, save_atomic
 
 BATCH_KEYS = ("images", "joints_2d", "in_image", "occluded", "box")
@@ -184,25 +185,19 @@ def _bar(it, desc: str, show: bool):
 
 
 # ---- files -----------------------------------------------------------------------------------------------------
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _write_log(run_dir: Path, history: list[dict[str, Any]]) -> None:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=LOG_FIELDS, extrasaction="ignore")
     w.writeheader()
     for row in history:
         w.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    _write_text_atomic(run_dir / "log.csv", buf.getvalue())
+    write_text_atomic(run_dir / "log.csv", buf.getvalue())
 
 
 def _write_config(run_dir: Path, cfg: BackboneConfig) -> None:
     import tomli_w
 
-    _write_text_atomic(run_dir / "config.toml", tomli_w.dumps(config_to_dict(cfg)))
+    write_text_atomic(run_dir / "config.toml", tomli_w.dumps(config_to_dict(cfg)))
 
 
 # ---- the loop --------------------------------------------------------------------------------------------------
@@ -310,7 +305,7 @@ def train(cfg: BackboneConfig, resume: bool = False, datasets: tuple[Any, Any] |
             save_atomic({**common, "model": weights, "optimizer": optimizer.state_dict(),
                          "schedule": schedule.state_dict(), "history": history}, last)
             _write_log(run_dir, history)
-            _write_text_atomic(run_dir / "metrics.json", json.dumps({"epoch": epoch + 1, "seed": cfg.seed, **metrics}, indent=1))
+            write_text_atomic(run_dir / "metrics.json", json.dumps({"epoch": epoch + 1, "seed": cfg.seed, **metrics}, indent=1))
             print(f"epoch {epoch + 1}/{cfg.epochs}: loss {train_loss:.3e}  PCKh@0.5 visible {metrics['pckh_visible']:.3f}"
                   f"  occluded {metrics['pckh_occluded']:.3f}  median {metrics['median_px_visible']:.2f} px"
                   f"  ({row['seconds']:.0f} s)", flush=True)

@@ -38,14 +38,14 @@ from torch import Tensor
 from tqdm import tqdm
 
 from adafuse.config import config_to_dict, load_config, merge_config
-from adafuse.config.fusion import FusionConfig
 from adafuse.config.train import EvalConfig, FusionTrainConfig
 from adafuse.errors import AdafuseError, ConfigError
 from adafuse.eval.cache import (
-    GT_NOISY, PRETRAINED, CachedBatch, FrameCache, atomic_write_text, backbone_predictor, cache_folder, cached_split,
+    GT_NOISY, PRETRAINED, CachedBatch, FrameCache, backbone_predictor, cache_folder, cached_split,
     collate_samples, predict_frames,
 )
 from adafuse.eval.pseudo import apply_affine, gaussian_heatmaps
+from adafuse.io.atomic import write_text_atomic
 from adafuse.train.checkpoint import load, save_atomic
 
 LOSSES = ("mse", "robust")
@@ -299,7 +299,7 @@ def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progre
         start_epoch, step, metrics = ck["epoch"] + 1, ck["step"], ck.get("metrics", {})
     elif last.exists():
         raise AdafuseError(f"{last} exists: pass --resume to continue that run, or choose another out folder")
-    atomic_write_text(run / "config.json", json.dumps(config_to_dict(cfg), indent=1))
+    write_text_atomic(run / "config.json", json.dumps(config_to_dict(cfg), indent=1))
     log = run / "log.csv"
     fields = ["epoch", "step", "loss", "val_adafuse_mpjpe_mm", "val_nofuse_mpjpe_mm", "val_adafuse_pckh_occluded",
               "seconds"]
@@ -349,7 +349,7 @@ def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progre
                          "metrics": metrics}, run / "backbone.pt")
         with open(log, "a", newline="") as f:
             csv.writer(f).writerow([metrics.get(k, "") for k in fields])
-    atomic_write_text(run / "metrics.json", json.dumps(metrics, indent=1))
+    write_text_atomic(run / "metrics.json", json.dumps(metrics, indent=1))
     out = {"metrics": metrics, "weight_net": str(run / "weight_net.pt"), "run": str(run)}
     if isinstance(source, FinetuneSource):
         out["backbone"] = str(run / "backbone.pt")

@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from adafuse.io.atomic import write_bytes_atomic
+
 from adafuse.config.base import config_to_dict
 from adafuse.config.data import GenerateConfig
 from adafuse.data.joints import OCCLUSION_PERSON
@@ -39,16 +41,8 @@ FORMAT = "adafuse-synthetic/1"
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temp file in the same folder and ``os.replace``."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
-
-
 def write_json_atomic(path: Path, obj) -> None:
-    write_atomic(path, (json.dumps(obj, separators=(",", ":")) + "\n").encode())
+    write_bytes_atomic(path, (json.dumps(obj, separators=(",", ":")) + "\n").encode())
 
 
 def frame_dir(root: Path, frame: int) -> Path:
@@ -226,13 +220,13 @@ def render_sequence(cfg: GenerateConfig, seq: SequencePlan, root: Path, renderer
                                    [cv2.IMWRITE_JPEG_QUALITY, int(cfg.jpeg_quality)])
             if not ok:
                 raise AdafuseError(f"JPEG encoding failed for frame {f} view {v}")
-            write_atomic(d / f"{names[v]}.jpg", buf.tobytes())
+            write_bytes_atomic(d / f"{names[v]}.jpg", buf.tobytes())
             depth_name = None
             if cfg.depth:
                 mm = np.clip(np.rint(depth[v] * 1000), 0, 65535).astype(np.uint16)
                 ok, pbuf = cv2.imencode(".png", mm)
                 depth_name = f"depth_{names[v]}.png"
-                write_atomic(d / depth_name, pbuf.tobytes())
+                write_bytes_atomic(d / depth_name, pbuf.tobytes())
             x0, y0, x1, y1 = boxes[v]
             vis = in_image[v] & ~occluded[v]
             views.append({

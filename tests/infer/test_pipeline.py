@@ -167,3 +167,23 @@ def test_adafuse_with_a_weight_net_checkpoint(tmp_path):
         run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
                       small_config(method="adafuse", weights=str(tmp_path / "none.pt")),
                       progress=False, log=lambda m: None)
+
+
+def test_boxes_from_projection_contain_the_pose_with_room_to_move():
+    import torch
+
+    from adafuse.fusion.synthetic import circle_rig
+    from adafuse.infer.pipeline import boxes_from_projection
+
+    cams = circle_rig(1, 4, seed=3)[0][0]
+    X = torch.randn(15, 3, generator=torch.Generator().manual_seed(0), dtype=cams.dtype) * 0.3
+    box = boxes_from_projection(cams, X)
+    uv = cams.project(X.expand(4, -1, -1))
+    w = uv[..., 0].amax(-1) - uv[..., 0].amin(-1)
+    h = uv[..., 1].amax(-1) - uv[..., 1].amin(-1)
+    margin = 0.3 * torch.maximum(w, h)
+    assert torch.all(box[:, 0] <= uv[..., 0].amin(-1) - margin + 1e-6)
+    assert torch.all(box[:, 2] >= uv[..., 0].amax(-1) + margin - 1e-6)
+    assert torch.all(box[:, 1] < uv[..., 1].amin(-1) - margin)  # the head margin on top of it
+    nan = boxes_from_projection(cams, torch.full_like(X, float("nan")))
+    assert torch.isnan(nan).all()

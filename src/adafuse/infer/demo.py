@@ -4,8 +4,12 @@
    ``occlusion-person`` rig), with ground truth.
 2. Run the shipped SimpleBaseline backbone on every view, fuse with NoFuse / HeuristicFuse / ScoreFuse /
    AdaFuse (the shipped weight network) and RANSAC, triangulate (``adafuse evaluate``).
-3. Print the 3D error of each method against the ground truth, and where the report, plots and the rig's
-   calibration file (Pose2Sim TOML, ready for ``adafuse infer``) are.
+3. Print the 3D error of each method against the ground truth.
+4. Use the clip as a user's own rig would be used: write the rig's calibration (Pose2Sim TOML) and one image
+   folder per camera, and run ``adafuse infer --images`` on them (pretrained BlazePose backbone, person boxes from
+   its detector, AdaFuse with the shipped weight network): 3D joints as JSON / NPZ / TRC / C3D, reprojection
+   summary, overlays and a 3D plot; its error against the ground truth is printed too. This step needs the
+   BlazePose model files (``adafuse models fetch``); without them it says so and the demo ends after step 3.
 """
 
 from __future__ import annotations
@@ -56,13 +60,13 @@ def main(args: argparse.Namespace) -> int:
     data, report = out / "data", out / "eval"
     backbone, weight_net = shipped("backbone-cpu/model.pt"), shipped("fusion-cpu/weight_net.pt")
     quiet = ["--no-progress"] if args.quiet else []
-    print(f"adafuse demo: 1/3 rendering {args.frames} frames x 8 views with occluders into {data}")
+    print(f"adafuse demo: 1/4 rendering {args.frames} frames x 8 views with occluders into {data}")
     rc = cli(["generate", "--out", str(data), "--frames", str(args.frames), "--seed", str(args.seed),
               "--body", args.body, *quiet])
     if rc:
         return rc
     split = _split_with_frames(data)
-    print(f"adafuse demo: 2/3 backbone + five fusion methods + triangulation (a scene of seed {args.seed}, "
+    print(f"adafuse demo: 2/4 backbone + five fusion methods + triangulation (a scene of seed {args.seed}, "
           "not one of the training scenes)")
     with contextlib.redirect_stdout(io.StringIO()):  # its JSON summary; the table below says the same
         rc = cli(["evaluate", "--data", str(data), "--backbone", str(backbone), "--fusion", str(weight_net),
@@ -71,7 +75,7 @@ def main(args: argparse.Namespace) -> int:
         return rc
     _write_calibration(data, out / "calibration.toml")
     results = json.loads((report / "results.json").read_text())
-    print("adafuse demo: 3/3 results against the ground truth "
+    print("adafuse demo: 3/4 results against the ground truth "
           f"({results['settings']['frames']} frames, {results['settings']['views']} views)")
     print(f"  {'method':<14} {'MPJPE mm':>9} {'PCKh@0.5 all':>13} {'PCKh@0.5 occluded':>18}")
     for name in METHODS:
@@ -82,8 +86,7 @@ def main(args: argparse.Namespace) -> int:
     print("  (MPJPE: protocol 1, mean over triangulated joints; PCKh@0.5 with the paper's head length of 2.5 % of the\n"
           "   box width, about 1 px on these 256 px images, so the report also gives PCKh at 1, 2 and 4 head lengths)")
     print(f"  report: {report / 'report.md'}  (JSON {report / 'results.json'}, plots {report}/*.png)")
-    print(f"  the rig's calibration: {out / 'calibration.toml'}  (for `adafuse infer --calib ...`)")
-    return 0
+    return _real_rig_step(data, split, out, args.quiet)
 
 
 def _fmt(x, digits: int) -> str:
@@ -97,3 +100,52 @@ def _write_calibration(data: Path, path: Path) -> None:
     split = _split_with_frames(data)
     cams = MultiViewDataset(data, split)[0]["cameras"]
     save_calibration(cams, path)
+
+
+def _export_images(data: Path, split: str, folder: Path) -> tuple[list, "object"]:
+    """One folder of images per camera (as a user's rig gives them); returns the samples' ground truth."""
+    import shutil
+
+    from adafuse.data.dataset import MultiViewDataset
+
+    ds = MultiViewDataset(data, split)
+    truth = []
+    for i in range(len(ds)):
+        rec = ds.record(i) if hasattr(ds, "record") else None
+        sample = ds[i]
+        frame_dir = data / "frames" / f"{int(sample['frame']):06d}"
+        for name in sample["cameras"].names:
+            dest = folder / name / f"{i:06d}.jpg"
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(frame_dir / f"{name}.jpg", dest)
+        truth.append(sample["joints_world"])
+        del rec
+    import torch
+
+    return truth, torch.stack(truth)
+
+
+def _real_rig_step(data: Path, split: str, out: Path, quiet: bool) -> int:
+    from adafuse.errors import MissingDependencyError
+    from adafuse.infer.pipeline import InferenceInputs, run_inference
+    from adafuse.config.infer import InferConfig
+
+    print("adafuse demo: 4/4 the same clip as your own rig: calibration file + one image folder per camera -> "
+          "adafuse infer (BlazePose + AdaFuse)")
+    _, truth = _export_images(data, split, out / "images")
+    try:
+        result = run_inference(InferenceInputs(out / "calibration.toml", out / "infer", images=out / "images"),
+                               InferConfig(), progress=not quiet, log=lambda m: None)
+    except (MissingDependencyError, AdafuseError) as exc:
+        print(f"  skipped: {exc}")
+        return 0
+    import numpy as np
+
+    err = np.linalg.norm(result.joints_raw - truth.numpy(), axis=-1) * 1000
+    print(f"  method {result.method}: {int(result.valid.sum())} of {result.valid.size} joints triangulated, "
+          f"MPJPE {np.nanmean(err):.1f} mm against the ground truth")
+    print(f"  same command on your rig: adafuse infer --calib {out / 'calibration.toml'} --images {out / 'images'} "
+          f"--out {out / 'infer'}")
+    for name, path in result.outputs.items():
+        print(f"  {name}: {path}")
+    return 0

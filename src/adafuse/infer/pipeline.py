@@ -401,13 +401,18 @@ def reconstruct(
 
 # ---- person boxes ------------------------------------------------------------------------------------------------
 
-def boxes_from_projection(cams: Cameras, joints: Tensor, head_margin: float = 0.25) -> Tensor:
-    """Person boxes from a 3D pose projected into each view (head and feet margins added).
+def boxes_from_projection(cams: Cameras, joints: Tensor, head_margin: float = 0.25, motion_margin: float = 0.3
+                          ) -> Tensor:
+    """Person boxes from a 3D pose projected into each view (head, feet and motion margins added).
 
     Args:
         cams: (V,) image cameras.
         joints: (J, 3) world joints (NaN = missing).
         head_margin: the box grows upwards by this fraction of its height (our joints stop at the neck).
+        motion_margin: every side grows by this fraction of the box's longer side, for the motion until the next
+            frame: a box as tight as the last pose cuts off limbs that move out of it, and the next pose, seen
+            through that box, shrinks further (measured on the demo's rendered get-up clip, nofuse: MPJPE 455 mm
+            with no margin, 122 mm with 0.15, 93 mm with 0.3, 87 mm with the detector on every frame).
 
     Returns:
         (V, 4) boxes x0, y0, x1, y1; NaN where fewer than 4 joints project in front of the camera.
@@ -420,7 +425,8 @@ def boxes_from_projection(cams: Cameras, joints: Tensor, head_margin: float = 0.
     x1 = torch.where(ok, uv[..., 0], -big).amax(-1)
     y1 = torch.where(ok, uv[..., 1], -big).amax(-1)
     hgt = (y1 - y0).clamp_min(1.0)
-    box = torch.stack([x0, y0 - head_margin * hgt, x1, y1 + 0.05 * hgt], -1)
+    pad = motion_margin * torch.maximum(hgt, (x1 - x0).clamp_min(1.0))
+    box = torch.stack([x0 - pad, y0 - head_margin * hgt - pad, x1 + pad, y1 + 0.05 * hgt + pad], -1)
     enough = ok.sum(-1) >= 4
     return torch.where(enough.unsqueeze(-1), box, torch.full_like(box, float("nan")))
 

@@ -1,5 +1,4 @@
 import numpy as np
-import torch
 
 from adafuse.infer.association import associate_multiview
 from adafuse.io.keypoints import map_to_joints

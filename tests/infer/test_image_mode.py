@@ -5,9 +5,6 @@ import numpy as np
 import pytest
 import torch
 
-fusion = pytest.importorskip("adafuse.fusion")
-if not hasattr(fusion, "fuse"):
-    pytest.skip("adafuse.fusion.fuse is not available yet", allow_module_level=True)
 
 from adafuse.config.infer import InferConfig  # noqa: E402
 from adafuse.infer import pipeline  # noqa: E402
@@ -124,9 +121,8 @@ def test_real_detector_if_fetched():
     from adafuse.models.store import cache_dir
 
     model = cache_dir() / "blazepose-full" / "pose_detection.tflite"
-    if not model.is_file():
-        pytest.skip("blazepose-full not fetched (adafuse models fetch)")
-    pytest.importorskip("ai_edge_litert")
+    # The README's test command fetches the models first; a missing model is a failure, not a skip.
+    assert model.is_file(), "blazepose-full not fetched: run `adafuse models fetch`"
     from adafuse.infer.detector import PersonDetector
 
     empty = PersonDetector(model).detect_image(np.full((480, 640, 3), 128, np.uint8))

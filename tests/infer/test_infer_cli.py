@@ -4,9 +4,6 @@ import pytest
 
 from adafuse.cli import main
 
-fusion = pytest.importorskip("adafuse.fusion")
-if not hasattr(fusion, "fuse"):
-    pytest.skip("adafuse.fusion.fuse is not available yet", allow_module_level=True)
 
 from infer_rig import build_rig  # noqa: E402
 

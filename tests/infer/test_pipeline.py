@@ -6,9 +6,6 @@ import pytest
 from adafuse.config.infer import FilterConfig, InferConfig
 from adafuse.errors import AdafuseError
 
-fusion = pytest.importorskip("adafuse.fusion")
-if not hasattr(fusion, "fuse"):
-    pytest.skip("adafuse.fusion.fuse is not available yet", allow_module_level=True)
 
 from adafuse.infer.pipeline import InferenceInputs, match_cameras, run_inference  # noqa: E402
 

@@ -65,9 +65,8 @@ def test_missing_model_names_the_fetch_command(tmp_path, monkeypatch):
 
 
 def _cached_full():
-    pytest.importorskip("ai_edge_litert")
-    if store.status("blazepose-full") != "ok":
-        pytest.skip("blazepose-full not in the cache (adafuse models fetch)")
+    # The README's test command fetches the models first; a missing model is a failure, not a skip.
+    assert store.status("blazepose-full") == "ok", "blazepose-full not in the cache: run `adafuse models fetch`"
 
 
 def test_blazepose_runs_and_follows_the_contract():

@@ -28,7 +28,7 @@ done
   --rig ring6=runs/data/ring6,runs/exp/fusion-ring6/weight_net.pt \
   --cache runs/exp/cache --out runs/exp/eval --json runs/exp/results.json --quiet
 mkdir -p docs/results
-cp runs/exp/eval/report.md docs/results.md
+sed -E 's#\]\(([a-z_]+\.png)\)#](results/\1)#' runs/exp/eval/report.md > docs/results.md
 cp runs/exp/results.json docs/results.json
 cp runs/exp/eval/*.png docs/results/ 2>/dev/null || true
 echo "results: docs/results.md"

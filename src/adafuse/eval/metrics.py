@@ -160,15 +160,7 @@ def pckh_correct(
     Returns:
         (*, V, J) bool; False where ``pred`` is NaN.
     """
-    _check("pred", pred, 2, 3)
-    _check("gt", gt, 2, 3)
-    if pred.shape != gt.shape:
-        raise ShapeError(f"pred {tuple(pred.shape)} and gt {tuple(gt.shape)} must have the same shape")
-    if box.shape != pred.shape[:-2] + (4,):
-        raise ShapeError(f"box must have shape {tuple(pred.shape[:-2]) + (4,)}, got {tuple(box.shape)}")
-    dist = (pred - gt).norm(dim=-1)
-    thr = (t * head_length(box, head_fraction)).unsqueeze(-1)
-    return dist <= thr  # NaN compares False
+    return head_normalized_distance(pred, gt, box, head_fraction) <= t  # NaN compares False
 
 
 def pckh(

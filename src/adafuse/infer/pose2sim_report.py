@@ -123,6 +123,20 @@ def reprojection(cams, joints: np.ndarray, det: np.ndarray, used: np.ndarray | N
     return out
 
 
+def _result_entry(cams, res, det: np.ndarray, ref: np.ndarray) -> dict[str, Any]:
+    """The report's figures for one ``adafuse infer`` result (keypoints or video mode)."""
+    return {
+        "reprojection_to_detections": reprojection(cams, res.joints_raw, det, res.used),
+        "reprojection_to_all_detections": reprojection(cams, res.joints_raw, det),
+        "reprojection_to_fused_2d": {n: {"mean_px": c["mean_px"], "median_px": c["median_px"]}
+                                     for n, c in res.summary["cameras"].items()},
+        "cameras_per_joint": {j: v["mean_cameras"] for j, v in res.summary["joints"].items()},
+        "triangulated_fraction": res.summary["joints_valid_fraction"],
+        "vs_pose2sim_filtered": compare(res.joints, ref),
+        "vs_pose2sim_unfiltered": compare(res.joints_raw, ref),
+    }
+
+
 def run(out: str | Path, demo: str | Path | None = None, methods=("nofuse", "heuristicfuse", "scorefuse", "ransac",
         "adafuse"), weights: str | None = None, videos: tuple[str, ...] = (), log=None) -> dict[str, Any]:
     """Run the report; returns the dict that ``--json`` prints and that is saved as ``report.json``."""
@@ -157,18 +171,10 @@ def run(out: str | Path, demo: str | Path | None = None, methods=("nofuse", "heu
 
             det = res.detections
             cams = load_calibration(paths["calib"])
-        report["methods"][method] = {
-            "reprojection_to_detections": reprojection(cams, res.joints_raw, det, res.used),
-            "reprojection_to_all_detections": reprojection(cams, res.joints_raw, det),
-            "reprojection_to_fused_2d": {n: {"mean_px": c["mean_px"], "median_px": c["median_px"]}
-                                         for n, c in res.summary["cameras"].items()},
-            "cameras_per_joint": {j: v["mean_cameras"] for j, v in res.summary["joints"].items()},
-            "cameras_histogram": res.summary["cameras_per_joint_histogram"],
-            "triangulated_fraction": res.summary["joints_valid_fraction"],
-            "vs_pose2sim_filtered": compare(res.joints, ref),
-            "vs_pose2sim_unfiltered": compare(res.joints_raw, ref),
-            "seconds": res.summary["seconds"],
-        }
+        report["methods"][method] = dict(
+            _result_entry(cams, res, det, ref),
+            cameras_histogram=res.summary["cameras_per_joint_histogram"], seconds=res.summary["seconds"],
+        )
         say(f"{method}: vs Pose2Sim median {report['methods'][method]['vs_pose2sim_filtered']['all']['median_mm']:.1f} mm")
     assert det is not None and cams is not None
     for name, rule in (("direct-dlt", None), ("pose2sim-rule", 15.0)):
@@ -189,18 +195,9 @@ def run(out: str | Path, demo: str | Path | None = None, methods=("nofuse", "heu
         cfg = InferConfig(method=method, fps=60.0, filter=FilterConfig(type="butterworth"), overlays=2)
         res = run_inference(InferenceInputs(paths["calib"], out / f"videos-{method}", videos=paths["videos"]),
                             cfg, progress=False, log=lambda m: None)
-        report["methods"][f"videos-{method}"] = {
-            "reprojection_to_detections": reprojection(cams, res.joints_raw, det, res.used),
-            "reprojection_to_all_detections": reprojection(cams, res.joints_raw, det),
-            "reprojection_to_fused_2d": {n: {"mean_px": c["mean_px"], "median_px": c["median_px"]}
-                                         for n, c in res.summary["cameras"].items()},
-            "cameras_per_joint": {j: v["mean_cameras"] for j, v in res.summary["joints"].items()},
-            "triangulated_fraction": res.summary["joints_valid_fraction"],
-            "vs_pose2sim_filtered": compare(res.joints, ref),
-            "vs_pose2sim_unfiltered": compare(res.joints_raw, ref),
-            "seconds": res.summary["seconds"],
-            "messages": res.messages,
-        }
+        report["methods"][f"videos-{method}"] = dict(
+            _result_entry(cams, res, det, ref), seconds=res.summary["seconds"], messages=res.messages,
+        )
         say(f"videos-{method}: vs Pose2Sim median "
             f"{report['methods'][f'videos-{method}']['vs_pose2sim_filtered']['all']['median_mm']:.1f} mm")
     report["pose2sim_reprojection_to_detections"] = reprojection(cams, ref, det)

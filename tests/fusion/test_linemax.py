@@ -6,7 +6,8 @@ import pytest
 import torch
 import torch.nn.functional as tnf
 
-from adafuse.errors import ShapeError
+from adafuse.errors import AdafuseError, ShapeError
+from adafuse.fusion import _kernels
 from adafuse.fusion.linemax import (
     clear_geometry_cache,
     epipolar_weighted_sum,
@@ -25,13 +26,13 @@ def dilate(H: torch.Tensor) -> torch.Tensor:
     return tnf.max_pool2d(H.reshape(-1, 1, h, w), 3, 1, 1).view(H.shape)
 
 
-def check_tolerance(H, F, valid, n_lines=512):
+def check_tolerance(H, F, valid, n_lines=512, backend="auto"):
     """The stated tolerance of the binned fast path (cell_min_value = 0):
     (1) fast >= reference everywhere (a bin's value bounds all its lines from above);
     (2) fast <= reference on the 3x3-dilated heatmap except at lines within a cell of the border (< 0.5% of
     pixels)."""
     ref = linemax_reference(H, F, valid)
-    fast = linemax_fast(H, F, valid, n_lines=n_lines, min_value=0.0, max_cells=10**9)
+    fast = linemax_fast(H, F, valid, n_lines=n_lines, min_value=0.0, max_cells=10**9, backend=backend)
     assert bool((fast >= ref - 1e-9).all()), float((ref - fast).max())
     viol = (fast > linemax_reference(dilate(H), F, valid) + 1e-9).double().mean()
     assert float(viol) < 5e-3
@@ -161,6 +162,11 @@ def test_bad_inputs_name_the_argument():
         linemax_reference(H, F, torch.ones(1, 3, 3, dtype=torch.bool))
     with pytest.raises(ShapeError, match="weights"):
         epipolar_weighted_sum(H, F, torch.zeros(1, 2, 2, 5))
+    Hn = H.clone()
+    Hn[0, 1, 0, 2, 3] = float("nan")
+    for backend in ("auto", "torch"):
+        with pytest.raises(AdafuseError, match="NaN or inf .*view 1, joint 0"):
+            linemax_fast(Hn, F, backend=backend)
 
 
 def test_invalid_pairs_contribute_nothing():
@@ -278,3 +284,110 @@ def test_cached_gradients_go_to_selected_maxima():
         grads.append(g)
     assert geometry_cache_info()["cached"] == 1
     assert torch.equal(grads[0], grads[2]) and int((grads[2] != 0).sum()) == 1
+
+
+# ---- the compiled (numba) path: CPU float32 heatmaps without gradients ----------------------------------------------
+needs_numba = pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba is not importable")
+
+
+@needs_numba
+@pytest.mark.parametrize("size,V,seed", RIG_CASES)
+def test_compiled_within_tolerance_on_random_rigs(size, V, seed):
+    _, cams_hm, _ = circle_rig(2, V, size, seed=seed)
+    F, valid = fundamental_matrices(cams_hm)
+    check_tolerance(random_heatmaps(2, V, 2, size, seed + 10).float(), F, valid, backend="numba")
+
+
+@needs_numba
+@pytest.mark.parametrize("name", ["epipole_inside", "parallel_horizontal", "parallel_vertical", "lines_miss"])
+def test_compiled_hard_cases(name):
+    size = (26, 18)
+    cams_hm = hard_rigs(size)[name]
+    F, valid = fundamental_matrices(cams_hm)
+    B, V = cams_hm.shape
+    ref, fast = check_tolerance(random_heatmaps(B, V, 2, size, 7).float(), F, valid, backend="numba")
+    if name == "lines_miss":
+        assert bool(((ref == 0) & (fast == 0)).any())
+
+
+@needs_numba
+@pytest.mark.parametrize("seed", [2, 3])
+def test_compiled_agrees_with_torch_path(seed):
+    """Same bins up to float32 rounding: (almost) every entry equal, the rest within the stated tolerance."""
+    size = (40, 32)
+    _, cams_hm, _ = circle_rig(2, 5, size, seed=seed)
+    F, valid = fundamental_matrices(cams_hm)
+    H, _ = pose_heatmaps(cams_hm, 3, seed=seed, dtype=torch.float32)
+    clear_geometry_cache()
+    Mt = linemax_fast(H, F, valid, backend="torch")
+    Mn = linemax_fast(H, F, valid, backend="numba")
+    assert Mn.dtype == torch.float32 and Mn.shape == Mt.shape and Mn.is_contiguous()
+    assert float((Mn != Mt).double().mean()) < 1e-4
+    ref = linemax_reference(H, F, valid)
+    assert float((Mn - ref).min()) >= -0.01 - 1e-6  # cells >= 1 % of the peak: never more than that below
+    assert torch.equal(linemax_fast(H, F, valid), Mn)  # "auto" takes the compiled path here
+
+
+@needs_numba
+def test_compiled_weighted_sums_and_self_weights():
+    size = (22, 18)
+    _, cams_hm, _ = circle_rig(2, 3, size, seed=4)
+    F, valid = fundamental_matrices(cams_hm)
+    H = random_heatmaps(2, 3, 3, size, 4).float()
+    g = torch.Generator().manual_seed(4)
+    w = [torch.rand(2, 3, 3, 3, generator=g) for _ in range(2)]
+    sw = [torch.rand(2, 3, 3, generator=g) for _ in range(2)]
+    M = linemax_fast(H, F, valid, n_lines=256, backend="numba")
+    for s, wt, selfw in zip(epipolar_weighted_sum(H, F, w, valid, n_lines=256, backend="numba", self_weights=sw),
+                            w, sw):
+        expect = (M * wt[..., None, None]).sum(2) + selfw[..., None, None] * H
+        assert torch.allclose(s, expect, rtol=1e-5, atol=1e-6)
+    # the torch path takes the same self_weights
+    st = epipolar_weighted_sum(H.double(), F, w[0].double(), valid, n_lines=256, self_weights=sw[0].double())
+    expect = (linemax_fast(H.double(), F, valid, n_lines=256) * w[0].double()[..., None, None]).sum(2)
+    assert torch.allclose(st, expect + sw[0].double()[..., None, None] * H.double(), atol=1e-12)
+    with pytest.raises(ShapeError, match="self_weights"):
+        epipolar_weighted_sum(H, F, w, valid, self_weights=sw[:1])
+
+
+@needs_numba
+def test_compiled_permutation_cache_and_max_cells():
+    size = (24, 20)
+    _, cams_hm, _ = circle_rig(1, 4, size, seed=9)
+    F, valid = fundamental_matrices(cams_hm)
+    H, _ = pose_heatmaps(cams_hm, 2, seed=9, dtype=torch.float32)
+    H = H + 0.02 * random_heatmaps(1, 4, 2, size, 9, power=1.0).float()  # noisy: the cap matters
+    clear_geometry_cache()
+    cold = linemax_fast(H, F, valid, backend="numba", min_value=0.0, max_cells=40)
+    hit = linemax_fast(H, F, valid, backend="numba", min_value=0.0, max_cells=40)
+    assert geometry_cache_info()["cached"] >= 1 and torch.equal(cold, hit)
+    set_geometry_cache(0)
+    try:
+        assert torch.equal(linemax_fast(H, F, valid, backend="numba", min_value=0.0, max_cells=40), cold)
+    finally:
+        set_geometry_cache(4)
+    ref = linemax_reference(H, F, valid)
+    c = H.flatten(-2).sort(-1, descending=True).values[..., 40]
+    assert bool((cold >= ref - c[:, None, :, :, None, None] - 1e-6).all())
+    assert bool((cold < ref - 1e-6).any())
+    perm = torch.tensor([2, 0, 3, 1])
+    Fp, validp = fundamental_matrices(cams_hm[:, perm])
+    Mp = linemax_fast(H[:, perm], Fp, validp, backend="numba", min_value=0.0, max_cells=40)
+    assert float((Mp != cold[:, perm][:, :, perm]).double().mean()) < 1e-4
+
+
+def test_backend_choice_and_errors():
+    size = (12, 10)
+    _, cams_hm, _ = circle_rig(1, 2, size, seed=1)
+    F, valid = fundamental_matrices(cams_hm)
+    H = random_heatmaps(1, 2, 1, size, 1).float().requires_grad_(True)
+    with pytest.raises(AdafuseError, match="backend must be one of"):
+        linemax_fast(H, F, valid, backend="cuda-kernels")
+    with pytest.raises(AdafuseError, match="numba backend"):
+        linemax_fast(H, F, valid, backend="numba")  # gradients asked for
+    with pytest.raises(AdafuseError, match="numba backend"):
+        linemax_fast(H.detach().double(), F, valid, backend="numba")
+    # "auto" with gradients takes the torch path: the gradient is one-hot at the selected maximum
+    M = linemax_fast(H, F, valid, n_lines=128, min_value=0.0, max_cells=10**9)
+    (g,) = torch.autograd.grad(M[0, 0, 1, 0, 4, 5], H)
+    assert int((g != 0).sum()) == 1

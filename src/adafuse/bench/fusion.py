@@ -21,8 +21,19 @@ import time
 import torch
 
 from adafuse.config.fusion import FusionConfig
-from adafuse.fusion import METHODS, WeightNet, fuse_methods, linemax_fast, linemax_reference
-from adafuse.fusion.linemax import clear_geometry_cache, geometry_cache_info, set_geometry_cache
+from adafuse.fusion import (
+    METHODS,
+    WeightNet,
+    fuse_methods,
+    linemax_fast,
+    linemax_reference,
+)
+from adafuse.fusion.linemax import (
+    clear_geometry_cache,
+    geometry_cache_info,
+    linemax_backend,
+    set_geometry_cache,
+)
 from adafuse.fusion.softargmax import soft_argmax
 from adafuse.fusion.synthetic import circle_rig, gaussian_heatmaps, random_pose
 from adafuse.geometry.epipolar import fundamental_matrices
@@ -84,10 +95,10 @@ def run_case(V: int, J: int, size: int, sigma: float, seed: int, repeat: int, cf
     net = WeightNet(fusion=fz)
     net.eval()
 
-    def fast():
+    def fast(backend: str = fz.backend):
         return linemax_fast(
             H, F, valid, n_lines=fz.n_lines, min_value=fz.cell_min_value, max_cells=fz.max_cells,
-            pair_chunk=fz.pair_chunk,
+            pair_chunk=fz.pair_chunk, backend=backend,
         )
 
     def forward():
@@ -99,6 +110,9 @@ def run_case(V: int, J: int, size: int, sigma: float, seed: int, repeat: int, cf
         fast_ms, fast_cpu = _time_ms(fast, repeat)
         fast_peak, M_fast = _peak_mb(fast)
         forward_ms, forward_cpu = _time_ms(forward, repeat)
+        # the torch path of the same line-max (what "auto" takes with gradients), cold, same run
+        torch_ms, torch_cpu = _time_ms(lambda: fast("torch"), repeat)
+        torch_vs_fast = float((fast("torch") - M_fast).abs().max())
         # cached: a fixed rig (the geometry is built on the second call and reused)
         set_geometry_cache(4)
         fast()
@@ -137,6 +151,10 @@ def run_case(V: int, J: int, size: int, sigma: float, seed: int, repeat: int, cf
         "frac_pixels_diff_gt_0.01": round(float((d > 0.01).double().mean()), 5),
         "fused_joint_diff_px_mean": round(float((j_fast - j_ref).norm(dim=-1).mean()), 4),
         "fused_joint_diff_px_max": round(float((j_fast - j_ref).norm(dim=-1).max()), 4),
+        "backend": linemax_backend(H, fz.backend, fz.exact),
+        "fast_torch_ms": round(torch_ms, 2),
+        "torch_over_fast": round(torch_ms / fast_ms, 2),
+        "max_abs_diff_torch_vs_fast": round(torch_vs_fast, 4),
         "fast_peak_mb": round(fast_peak, 1),
         "reference_peak_mb": round(ref_peak, 1),
         "weightnet_ms": round(weightnet_ms, 2),
@@ -148,6 +166,7 @@ def run_case(V: int, J: int, size: int, sigma: float, seed: int, repeat: int, cf
         "reference_cpu_ms": round(reference_cpu, 1),
         "speedup_cpu": round(reference_cpu / max(fast_cpu, 1e-9), 1),
         "fast_cached_cpu_ms": round(fast_cached_cpu, 2),
+        "fast_torch_cpu_ms": round(torch_cpu, 2),
         "speedup_cached_cpu": round(reference_cpu / max(fast_cached_cpu, 1e-9), 1),
         "weightnet_cpu_ms": round(weightnet_cpu, 2),
         "forward_cpu_ms": round(forward_cpu, 2),
@@ -178,5 +197,6 @@ def run(args: argparse.Namespace) -> dict:
         "torch": torch.__version__,
         "cpu_count": os.cpu_count(),
         "goals": {"fast_speedup_min": 100, "fast_ms_max_8views": 20, "forward_ms_max": 50},
-        "note": "fast_ms / forward_ms: cold (new geometry every call); *_cached_ms: fixed rig, geometry cached",
+        "note": "fast_ms / forward_ms: cold (new geometry every call); *_cached_ms: fixed rig, geometry cached; "
+                "fast_torch_ms: the torch path of the line-max (used with gradients), cold",
     }

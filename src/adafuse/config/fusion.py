@@ -48,6 +48,8 @@ class FusionConfig:
             noisy heatmaps; with clean sigma-2 Gaussians ~116 cells pass the 1 % rule).
         pair_chunk: view pairs processed at once by the fast line-max (bounds memory with many views).
         exact: use the exact (reference-equal, slower) line-max instead of the binned one.
+        backend: the binned line-max's implementation: "auto" (compiled numba kernels for CPU float32 heatmaps
+            without gradients, else torch), "torch" or "numba" (same bins up to float32 rounding).
         weightnet: sizes of the adaptive weight network.
     """
 
@@ -61,4 +63,5 @@ class FusionConfig:
     max_cells: int = 256
     pair_chunk: int = 64
     exact: bool = False
+    backend: str = "auto"
     weightnet: WeightNetConfig = field(default_factory=WeightNetConfig)

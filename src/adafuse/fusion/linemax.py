@@ -63,10 +63,11 @@ import torch
 import torch.nn.functional as tnf
 from torch import Tensor
 
-from adafuse.errors import ShapeError
+from adafuse.errors import AdafuseError, ShapeError
+from adafuse.fusion import _kernels
 
 __all__ = [
-    "linemax_reference", "linemax_fast", "epipolar_weighted_sum", "check_fusion_inputs",
+    "linemax_reference", "linemax_fast", "linemax_backend", "epipolar_weighted_sum", "check_fusion_inputs",
     "set_geometry_cache", "clear_geometry_cache", "geometry_cache_info",
 ]
 
@@ -76,6 +77,11 @@ def check_fusion_inputs(heatmaps: Tensor, F: Tensor, valid: Tensor | None) -> Te
     if not isinstance(heatmaps, Tensor) or heatmaps.dim() != 5:
         raise ShapeError(f"heatmaps must have shape (B, V, J, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}")
     B, V = heatmaps.shape[:2]
+    bad = ~torch.isfinite(heatmaps.detach()).flatten(3).all(-1)  # (B, V, J)
+    if bool(bad.any()):
+        b, v, j = (int(i) for i in torch.nonzero(bad)[0])
+        raise AdafuseError(f"heatmaps contain NaN or inf (first at frame {b}, view {v}, joint {j}); "
+                           "give a missing view zero heatmaps instead")
     if not isinstance(F, Tensor) or tuple(F.shape) != (B, V, V, 3, 3):
         raise ShapeError(f"F must have shape (B, V, V, 3, 3) = {(B, V, V, 3, 3)}, got {tuple(getattr(F, 'shape', ()))}")
     eye = torch.eye(V, dtype=torch.bool, device=heatmaps.device)
@@ -218,22 +224,29 @@ def _wrapf(x: Tensor) -> Tensor:
     return t.add_(x)
 
 
+def _query_coefficients(fr: dict[str, Tensor], w: int, h: int, K: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """float32 ``AB`` (2P, 3) (rows ``Fn^T p`` then ``Fn^T q``), ``grid`` (hw, 3) normalised pixel centres, and
+    ``lo``, ``K / length`` (P,): the pencil coordinates of pixel ``g``'s line are ``AB[:P] g`` and ``AB[P:] g``."""
+    Fn, p, q, lo, length = fr["Fn"], fr["p"], fr["q"], fr["lo"], fr["length"]
+    grid = (_pixel_grid(w, h, torch.float64, Fn.device) @ fr["N"].T).float()  # (hw, 3) normalised
+    AB = torch.cat([torch.einsum("pij,pi->pj", Fn, p), torch.einsum("pij,pi->pj", Fn, q)], 0).float()  # (2P, 3)
+    return AB, grid, lo.float(), (K / length).float()
+
+
 def _query_bins(fr: dict[str, Tensor], w: int, h: int, K: int) -> Tensor:
     """(P, h*w) the bin of the line of each pixel of v; ``K`` where that line misses u's heatmap.
 
     A pixel ``x`` of v has the line ``Fn x`` in u, whose pencil coordinates are ``x . (Fn^T p)`` and
     ``x . (Fn^T q)``. (A pixel exactly at v's epipole has no line; it reads an arbitrary bin.)
     """
-    Fn, p, q, lo, length = fr["Fn"], fr["p"], fr["q"], fr["lo"], fr["length"]
-    grid = (_pixel_grid(w, h, torch.float64, Fn.device) @ fr["N"].T).float()  # (hw, 3) normalised
-    AB = torch.cat([torch.einsum("pij,pi->pj", Fn, p), torch.einsum("pij,pi->pj", Fn, q)], 0).float()  # (2P, 3)
+    AB, grid, lo, scale = _query_coefficients(fr, w, h, K)
     ab = AB @ grid.T
-    P = Fn.shape[0]
-    t = torch.atan2(ab[P:], ab[:P]).sub_(lo.float()[:, None])
+    P = lo.shape[0]
+    t = torch.atan2(ab[P:], ab[:P]).sub_(lo[:, None])
     del ab
     rel = _wrapf(t)
     del t
-    return rel.mul_((K / length).float()[:, None]).floor_().clamp_max_(K).long()  # >= K: outside the arc
+    return rel.mul_(scale[:, None]).floor_().clamp_max_(K).long()  # >= K: outside the arc
 
 
 def _exact_lines(F_uv: Tensor, w: int, h: int) -> tuple[Tensor, Tensor]:
@@ -285,6 +298,22 @@ def _line_samples(lines: Tensor, w: int, h: int) -> tuple[Tensor, Tensor]:
     return idx, zero
 
 
+def _arc_columns(fr: dict[str, Tensor], w: int, h: int, K: int) -> Tensor:
+    """(P, 10) float32 per pair: alpha, beta of a cell from its pixel coordinates (``alpha = ax x + ay y + a0``,
+    ``beta`` alike) and the pair's arc of bins: ax, ay, a0, bx, by, b0, lo, K / length, (pi + length) / 2, and
+    the last bin a run may reach (K - 1, or 2K - 1 when the arc is the whole half-turn: runs wrap around)."""
+    p, q, e, lo, length = fr["p"], fr["q"], fr["e"], fr["lo"], fr["length"]
+    s = max(w, h) / 2.0
+    P1 = torch.linalg.cross(p, e)
+    Q1 = torch.linalg.cross(q, e)
+    full_turn = length >= math.pi - 1e-6
+    return torch.stack(
+        [P1[:, 0] / s, P1[:, 1] / s, P1[:, 2] - (P1[:, 0] * (w - 1) + P1[:, 1] * (h - 1)) / (2 * s),
+         Q1[:, 0] / s, Q1[:, 1] / s, Q1[:, 2] - (Q1[:, 0] * (w - 1) + Q1[:, 1] * (h - 1)) / (2 * s),
+         lo, K / length, (math.pi + length) / 2, (K - 1) + K * full_turn.to(length.dtype)], 1,
+    ).float()
+
+
 def _cell_arcs(fr: dict[str, Tensor], cx: Tensor, cy: Tensor, w: int, h: int, K: int) -> tuple[Tensor, Tensor]:
     """The bins whose line samples cell (cx, cy) of u, by the official sampling, for every pair of a chunk.
 
@@ -306,17 +335,7 @@ def _cell_arcs(fr: dict[str, Tensor], cx: Tensor, cy: Tensor, w: int, h: int, K:
         first: (P, n) float32 first bin hit, in [0, K); count: (P, n) float32 number of consecutive bins hit
         (cyclic when the arc of the pair is the whole half-turn; 0: none).
     """
-    p, q, e, lo, length = fr["p"], fr["q"], fr["e"], fr["lo"], fr["length"]
-    s = max(w, h) / 2.0
-    # per pair, as (P, 1) columns: alpha, beta of a cell from its pixel coordinates, and the pair's arc of bins
-    P1 = torch.linalg.cross(p, e)
-    Q1 = torch.linalg.cross(q, e)
-    full_turn = length >= math.pi - 1e-6
-    cols = torch.stack(
-        [P1[:, 0] / s, P1[:, 1] / s, P1[:, 2] - (P1[:, 0] * (w - 1) + P1[:, 1] * (h - 1)) / (2 * s),
-         Q1[:, 0] / s, Q1[:, 1] / s, Q1[:, 2] - (Q1[:, 0] * (w - 1) + Q1[:, 1] * (h - 1)) / (2 * s),
-         lo, K / length, (math.pi + length) / 2, (K - 1) + K * full_turn.to(length.dtype)], 1,
-    ).float()
+    cols = _arc_columns(fr, w, h, K)
     ax, ay, a0, bx, by, b0, lo_e, scale, wrap_at, last_max = (c[:, None] for c in cols.unbind(1))
     # comparisons to bool are slow on CPU: the indicators below are floor() arithmetic
     ac = (ax * cx).add_(ay * cy).add_(a0)
@@ -495,15 +514,43 @@ def _chunk_geometry(F: Tensor, b: Tensor, v: Tensor, u: Tensor, J: int, w: int, 
     return g
 
 
-def _geometry(F: Tensor, valid: Tensor, J: int, w: int, h: int, K: int, chunk: int) -> tuple[list[dict], dict]:
-    """The chunks of valid pairs with their geometry (cached or cold) and the cache entry's scratch dict."""
+def _numba_geometry(F: Tensor, valid: Tensor, w: int, h: int, K: int) -> dict:
+    """All valid pairs at once for the compiled path: ``b``, ``v``, ``u`` (P,), ``query`` (P, h*w) int64 (each
+    pixel's bin, computed by ``_kernels.query_bins``), ``arc`` (P, 10) float32 numpy (``_arc_columns``) and ``src``
+    (P,) int64 numpy, the source heatmap ``b * V + u`` of each pair."""
+    V = F.shape[1]
+    bb, vv, uu = torch.nonzero(valid.transpose(1, 2), as_tuple=True)  # pair (v <- u) uses F[b, u, v]
+    fr = _pencil_frame(F[bb, uu, vv].to(torch.float64), w, h)
+    AB, grid, lo, scale = _query_coefficients(fr, w, h, K)
+    P = bb.numel()
+    qcoef = torch.cat([AB[:P], AB[P:], lo[:, None], scale[:, None]], 1).contiguous().numpy()
+    gx, gy = grid[:, 0].contiguous().numpy(), grid[:, 1].contiguous().numpy()
+    query = torch.from_numpy(_kernels.query_bins(qcoef, gx, gy, K))
+    arc = _arc_columns(fr, w, h, K).contiguous().numpy()
+    return {"b": bb, "v": vv, "u": uu, "query": query, "arc": arc, "src": (bb * V + uu).numpy()}
+
+
+def _geometry(
+    F: Tensor, valid: Tensor, J: int, w: int, h: int, K: int, chunk: int, compiled: bool = False,
+) -> tuple[list[dict], dict]:
+    """The chunks of valid pairs with their geometry (cached or cold) and the cache entry's scratch dict.
+
+    ``compiled``: the geometry of the compiled path (one chunk, ``_numba_geometry``), cached on first sight (it
+    costs no more to keep than to build)."""
     key = None
     if _CACHE_SIZE > 0:
-        key = _geometry_key(F, valid, w, h, K, chunk) + (J,)
+        key = _geometry_key(F, valid, w, h, K, 0 if compiled else chunk) + (J, compiled)
         hit = _CACHE.get(key)
         if hit is not None:
             _CACHE.move_to_end(key)
             return hit
+    if compiled:
+        out = ([_numba_geometry(F, valid, w, h, K)] if bool(valid.any()) else [], {})
+        if key is not None:
+            _CACHE[key] = out
+            while len(_CACHE) > _CACHE_SIZE:
+                _CACHE.popitem(last=False)
+        return out
     full = key is not None and key in _SEEN
     if full:  # bound the memory: per pair three (h*w) int64 tables, plus the output index of each function
         B, V = F.shape[:2]
@@ -555,6 +602,13 @@ def _pair_linemax(
             yield b, v, u, torch.cat([best, best.new_zeros(P, 1, J)], 1), query  # (P, K + 1, J), (P, hw)
         return
     K = n_lines
+    if geometry and "arc" in geometry[0]:  # the compiled path (no gradients): one chunk of all pairs
+        heat = heatmaps.detach().reshape(B * V * J, hw).contiguous().numpy()
+        start, cells, vals = _kernels.select_cells(heat, float(min_value), max(1, int(max_cells)))
+        for g in geometry:
+            best = torch.from_numpy(_kernels.bin_maxima(g["src"], g["arc"], start, cells, vals, J, w, K))
+            yield g["b"], g["v"], g["u"], best.transpose(1, 2), g["query"]  # (P, K + 1, J), (P, hw)
+        return
     value, jc = _selected_cells(heatmaps, min_value, max_cells)
     sel_ok = jc.clamp_min(-1).add_(1).clamp_max_(1)  # (B*V, n) 1, 0 in the padding
     jc = jc.clamp_min(0)
@@ -603,6 +657,33 @@ def _pair_linemax(
         yield b, v, u, best, query  # (P, K + 1, J), (P, hw)
 
 
+BACKENDS = ("auto", "torch", "numba")
+
+
+def _use_compiled(backend: str, heatmaps: Tensor, exact: bool) -> bool:
+    """Whether a call takes the compiled (numba) path: ``backend`` "numba", or "auto" on CPU float32 heatmaps
+    without gradients when numba is importable; never with ``exact`` (the torch path is exact there)."""
+    if backend not in BACKENDS:
+        raise AdafuseError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    needs_grad = torch.is_grad_enabled() and heatmaps.requires_grad
+    if backend == "torch" or exact:
+        return False
+    ok = heatmaps.device.type == "cpu" and heatmaps.dtype == torch.float32
+    if backend == "numba":
+        if not _kernels.AVAILABLE:
+            raise AdafuseError("the numba backend needs numba: pip install numba")
+        if needs_grad or not ok:
+            raise AdafuseError("the numba backend takes CPU float32 heatmaps without gradients; use backend='auto'")
+        return True
+    return _kernels.AVAILABLE and ok and not needs_grad
+
+
+def linemax_backend(heatmaps: Tensor, backend: str = "auto", exact: bool = False) -> str:
+    """"numba" or "torch": the implementation ``linemax_fast`` / ``epipolar_weighted_sum`` take for these
+    heatmaps (and the current autograd mode)."""
+    return "numba" if _use_compiled(backend, heatmaps, exact) else "torch"
+
+
 def linemax_fast(
     heatmaps: Tensor,
     F: Tensor,
@@ -612,6 +693,7 @@ def linemax_fast(
     max_cells: int = 256,
     exact: bool = False,
     pair_chunk: int = 64,
+    backend: str = "auto",
 ) -> Tensor:
     """The line-max by the pencil-of-lines algorithm (see the module docstring).
 
@@ -627,7 +709,9 @@ def linemax_fast(
             heatmaps; a line meeting none reads 0 instead of a value below the ``max_cells``-th largest.
         exact: one line per pixel sampled densely (no binning, no cell selection): the reference's values, at the
             reference's cost in gathers (for tests).
-        pair_chunk: pairs processed at once (bounds memory with many views).
+        pair_chunk: pairs processed at once by the torch path (bounds memory with many views).
+        backend: "auto" (the compiled numba path for CPU float32 heatmaps without gradients, else torch),
+            "torch" or "numba"; both give the same bins up to float32 rounding (same tolerance).
 
     Returns:
         (B, V, V, J, h, w) ``M`` with ``M[:, v, u]`` as in ``linemax_reference``; differentiable w.r.t.
@@ -636,7 +720,15 @@ def linemax_fast(
     valid = check_fusion_inputs(heatmaps, F, valid)
     B, V, J, h, w = heatmaps.shape
     hw = h * w
-    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, max(1, pair_chunk))
+    compiled = _use_compiled(backend, heatmaps, exact)
+    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, max(1, pair_chunk), compiled)
+    if compiled:  # one compiled gather straight into a contiguous (B, V, V, J, h, w)
+        out = None
+        for b, v, u, best, query in _pair_linemax(heatmaps, F, valid, n_lines, min_value, False, 0, max_cells, geometry):
+            target = ((b * V + v) * V + u).numpy()
+            best = best.transpose(1, 2).contiguous().numpy()  # (P, J, K + 1), already contiguous
+            out = torch.from_numpy(_kernels.assemble(best, query.numpy(), target, B * V * V))
+        return heatmaps.new_zeros(B, V, V, J, h, w) if out is None else out.view(B, V, V, J, h, w)
     rows = scratch.get("rows")
     tables, offset = [], 0
     build = rows is None
@@ -673,6 +765,8 @@ def epipolar_weighted_sum(
     max_cells: int = 256,
     exact: bool = False,
     pair_chunk: int = 64,
+    backend: str = "auto",
+    self_weights: Tensor | list[Tensor] | None = None,
 ) -> Tensor | list[Tensor]:
     """``sum_{u != v} weights[b, v, u, j] * M[b, v, u, j](x)`` without storing ``M`` (the sums of Eq. 5 and Eq. 7).
 
@@ -682,7 +776,9 @@ def epipolar_weighted_sum(
         weights: (B, V, V, J) weight of source view u for target view v (``weights[:, v, u]``), or a list of such
             tensors: the line-max is computed once and each weighting summed (several fusion methods at once).
         valid: (B, V, V) pairs to use; the others contribute nothing.
-        n_lines, min_value, max_cells, exact, pair_chunk: as ``linemax_fast``.
+        n_lines, min_value, max_cells, exact, pair_chunk, backend: as ``linemax_fast``.
+        self_weights: (B, V, J) per weighting (same nesting as ``weights``): adds ``self_weights[b, v, j] *
+            heatmaps[b, v, j]`` to each sum (the view's own term of Eq. 5 and Eq. 7), in the same pass.
 
     Returns:
         (B, V, J, h, w) per weighting (a list if ``weights`` is a list).
@@ -695,9 +791,31 @@ def epipolar_weighted_sum(
         if not isinstance(wt, Tensor) or tuple(wt.shape) != (B, V, V, J):
             raise ShapeError(f"weights[{i}] must have shape (B, V, V, J) = {(B, V, V, J)}, got {tuple(getattr(wt, 'shape', ()))}")
     nm, hw = len(wl), h * w
+    sl = None
+    if self_weights is not None:
+        sl = list(self_weights) if many else [self_weights]
+        for i, sw in enumerate(sl):
+            if len(sl) != nm or not isinstance(sw, Tensor) or tuple(sw.shape) != (B, V, J):
+                raise ShapeError(f"self_weights[{i}] must have shape (B, V, J) = {(B, V, J)}, one per weighting")
     nmJ, S = nm * J, max(V - 1, 1)
     chunk = max(1, pair_chunk)
-    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, chunk)
+    compiled = _use_compiled(backend, heatmaps, exact)
+    geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, chunk, compiled)
+    grads = torch.is_grad_enabled() and any(t.requires_grad for t in wl + (sl or []))
+    if compiled and not grads:
+        sw = torch.stack(sl) if sl else heatmaps.new_zeros(nm, B, V, J)
+        sw = sw.to(torch.float32).reshape(nm, B * V, J).contiguous().numpy()
+        heat = heatmaps.detach().reshape(B * V, J, hw).contiguous().numpy()
+        b, v, u, best, query = next(iter(_pair_linemax(
+            heatmaps, F, valid, n_lines, min_value, False, 0, max_cells, geometry)), (None,) * 5)
+        if b is None:  # no valid pair
+            b = v = u = torch.zeros(0, dtype=torch.long)
+            best, query = heatmaps.new_zeros(0, n_lines + 1, J), torch.zeros(0, hw, dtype=torch.long)
+        wts = torch.stack([wt[b, v, u].to(torch.float32) for wt in wl], 1).contiguous().numpy()  # (P, nm, J)
+        sums = torch.from_numpy(_kernels.weighted_sums(
+            best.transpose(1, 2).contiguous().numpy(), query.numpy(), (b * V + v).numpy(), wts, heat, sw))
+        outs = [sums[i].view(B, V, J, h, w) for i in range(nm)]
+        return outs if many else outs[0]
     bags = scratch.get("bags")
     build = bags is None
     if build:  # (target b * V + v, source slot, pixel) -> row of the bin tables; no pair: the zero row
@@ -727,4 +845,6 @@ def epipolar_weighted_sum(
     # one transpose to contiguous (B, V, J, h, w) per weighting: later elementwise ops on them run at full speed
     sums = sums.view(B, V, hw, nm, J).permute(3, 0, 1, 4, 2).contiguous()
     outs = [sums[i].view(B, V, J, h, w) for i in range(nm)]
+    if sl:
+        outs = [o + s[..., None, None] * heatmaps for o, s in zip(outs, sl)]
     return outs if many else outs[0]

@@ -107,7 +107,7 @@ def fuse_methods(
             has = (n_other > 0).to(dt)[..., None]  # a view with no partner keeps its heatmap
             lam = cfg.lam * has + (1 - has)
             c = (1 - cfg.lam) / n_other.clamp_min(1)  # (B, V)
-            selfs[m] = lam[..., None, None] * heatmaps
+            selfs[m] = lam.expand(B, V, J)  # weight of the view's own heatmap
             pair_w[m] = (pair * c[..., None])[..., None].expand(B, V, V, J)
             view_w[m] = (c[..., None] * has).expand(B, V, J)
             continue
@@ -116,7 +116,7 @@ def fuse_methods(
         else:
             wv = weight_net(heatmaps, F=F, valid=valid).to(dt) * ok
         inv = ok / maxv.clamp_min(cfg.threshold)  # Hn = H / maxv (0 below the threshold)
-        selfs[m] = (wv * inv)[..., None, None] * heatmaps
+        selfs[m] = wv * inv
         pair_w[m] = pair[..., None] * (wv * inv).unsqueeze(1)  # [b, v, u, j] = w_u / maxv_u
         view_w[m] = wv
         norms[m] = wv + (pair[..., None] * wv.unsqueeze(1)).sum(2)
@@ -126,8 +126,9 @@ def fuse_methods(
         sums = epipolar_weighted_sum(
             heatmaps, F, [pair_w[m] for m in fused_names], valid, n_lines=cfg.n_lines,
             min_value=cfg.cell_min_value, max_cells=cfg.max_cells, exact=cfg.exact, pair_chunk=cfg.pair_chunk,
+            self_weights=[selfs[m] for m in fused_names], backend=cfg.backend,
         )
-    fused = dict(zip(fused_names, (selfs[m] + s for m, s in zip(fused_names, sums))))
+    fused = dict(zip(fused_names, sums))
     out = {}
     for m in names:
         Hf = heatmaps if m == "nofuse" else fused[m]

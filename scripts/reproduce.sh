@@ -2,7 +2,10 @@
 # Reproduce the evaluation report from nothing, in one command:
 #   generate data -> train the backbone -> train the fusion weight nets -> evaluate.
 #
-#   scripts/reproduce.sh                 # CPU-sized default (estimated 2-3 hours on a 2-core machine; not yet timed)
+#   scripts/reproduce.sh                 # CPU-sized default: the shipped backbone's recipe (40 epochs in three
+#                                        # stages) and weight nets; estimated 2-2.5 hours on an idle 2-core
+#                                        # machine (data ~10 min, backbone ~2.3 min per epoch, fusion + eval
+#                                        # ~20 min), not timed end to end
 #   scripts/reproduce.sh --quick         # the same pipeline, tiny: capsule bodies, few frames and steps
 #                                        # (~35 min on a loaded 2-core machine: its 30-step backbone gives dense
 #                                        # heatmaps, which make the fusion slow)
@@ -112,6 +115,13 @@ if [[ -z "$BACKBONE" ]]; then
   mkconfig "$BB_BASE" "$OUT/backbone.toml" adafuse.config.backbone.BackboneConfig \
     "data.root=\"$DATA\"" "run_dir=\"$OUT/backbone\"" "threads=$THREADS" "${BB_SET[@]}"
   "${ADAFUSE[@]}" train backbone --config "$OUT/backbone.toml" --resume
+  if [[ $QUICK == 0 ]]; then  # the shipped backbone's two warm restarts: epochs 11-18, then 19-40
+    for stage in continue stage3; do
+      mkconfig "$ROOT/configs/backbone-cpu-$stage.toml" "$OUT/backbone-$stage.toml" \
+        adafuse.config.backbone.BackboneConfig "data.root=\"$DATA\"" "run_dir=\"$OUT/backbone\"" "threads=$THREADS"
+      "${ADAFUSE[@]}" train backbone --config "$OUT/backbone-$stage.toml" --resume
+    done
+  fi
   BACKBONE="$OUT/backbone/model.pt"
 fi
 echo "== backbone: $BACKBONE"

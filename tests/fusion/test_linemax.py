@@ -391,3 +391,20 @@ def test_backend_choice_and_errors():
     M = linemax_fast(H, F, valid, n_lines=128, min_value=0.0, max_cells=10**9)
     (g,) = torch.autograd.grad(M[0, 0, 1, 0, 4, 5], H)
     assert int((g != 0).sum()) == 1
+
+
+@needs_numba
+def test_compiled_linemax_with_trainable_weights():
+    """Weight-net training with a frozen backbone: compiled line-max, differentiable weighted sum."""
+    size = (16, 12)
+    _, cams_hm, _ = circle_rig(1, 3, size, seed=5)
+    F, valid = fundamental_matrices(cams_hm)
+    H = random_heatmaps(1, 3, 2, size, 5).float()
+    w = torch.rand(1, 3, 3, 2, generator=torch.Generator().manual_seed(5)).requires_grad_(True)
+    sw = torch.rand(1, 3, 2, generator=torch.Generator().manual_seed(6)).requires_grad_(True)
+    s = epipolar_weighted_sum(H, F, w, valid, n_lines=128, self_weights=sw)
+    M = linemax_fast(H, F, valid, n_lines=128)  # compiled
+    assert torch.allclose(s, (M * w[..., None, None]).sum(2) + sw[..., None, None] * H, atol=1e-6)
+    gw, gs = torch.autograd.grad(s.sum(), (w, sw))
+    assert torch.allclose(gw, M.sum((-2, -1)), rtol=1e-5, atol=1e-5)
+    assert torch.allclose(gs, H.sum((-2, -1)), rtol=1e-5, atol=1e-5)

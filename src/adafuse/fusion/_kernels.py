@@ -117,7 +117,7 @@ def select_cells(heat, min_value, max_cells):
 
 @_jit
 def query_bins(coef, gx, gy, K):
-    """(P, hw) int64 bin of each pixel's line (``K``: outside the arc), as ``_query_bins``.
+    """(P, hw) int32 bin of each pixel's line (``K``: outside the arc), as ``_query_bins``.
 
     Args:
         coef: (P, 8) float32 per pair: A (3), B (3) (pencil coordinates of a pixel's line are ``A . g``, ``B . g``),
@@ -126,7 +126,7 @@ def query_bins(coef, gx, gy, K):
     """
     P = coef.shape[0]
     hw = gx.shape[0]
-    out = np.empty((P, hw), np.int64)
+    out = np.empty((P, hw), np.int32)
     for p in range(P):
         a0, a1, a2, b0, b1, b2, lo, scale = (coef[p, 0], coef[p, 1], coef[p, 2], coef[p, 3], coef[p, 4],
                                              coef[p, 5], coef[p, 6], coef[p, 7])
@@ -230,7 +230,7 @@ def assemble(best, query, target, n_rows):
     """(n_rows, J, hw) float32 ``M``: row ``target[p]`` reads ``best[p, j, query[p, x]]``; other rows are 0.
 
     Args:
-        best: (P, J, K + 1) ``bin_maxima``; query: (P, hw) int64 bins; target: (P,) int64 output rows.
+        best: (P, J, K + 1) ``bin_maxima``; query: (P, hw) int32 bins; target: (P,) int64 output rows.
     """
     P, J = best.shape[0], best.shape[1]
     hw = query.shape[1]
@@ -257,7 +257,7 @@ def weighted_sums(best, query, target, weights, heat, self_weights):
     ``nm`` weightings at once, the view's own term included).
 
     Args:
-        best: (P, J, K + 1); query: (P, hw) int64; target: (P,) int64 rows ``b * V + v``; weights: (P, nm, J);
+        best: (P, J, K + 1); query: (P, hw) int32; target: (P,) int64 rows ``b * V + v``; weights: (P, nm, J);
         heat: (n_rows, J, hw) the heatmaps; self_weights: (nm, n_rows, J).
     """
     P, J = best.shape[0], best.shape[1]

@@ -35,6 +35,14 @@ Two implementations:
   runs, scatter and gather (static rigs). A camera set seen once (new crops every frame) takes the cold path,
   which computes the runs of the selected cells only. Both give identical results (tested).
 
+Two implementations of ``linemax_fast`` (``backend``): the torch path above (any device and dtype, differentiable)
+and a compiled one (``adafuse.fusion._kernels``, numba) that runs the cell selection, each cell's run of bins
+(written bin by bin: in a loop a run costs its length, so no sparse table), the bin maxima and the final gather
+or weighted sums as loops, for CPU float32 heatmaps without gradients ("auto", the default, takes it there:
+evaluation, inference, and the line-max of weight-net training with a frozen backbone). Same arithmetic in
+float32, so the same bins up to rounding (a polynomial ``atan2`` within 1e-7 rad of libm's); its geometry (pencil
+coefficients and each pixel's bin) is cached on first sight.
+
 Tolerance of the fast path against the reference (tested in tests/fusion/test_linemax.py):
 
 - lower bound: ``fast >= reference - max(min_value * max(H_u), c_u)`` everywhere, ``c_u`` the
@@ -515,7 +523,7 @@ def _chunk_geometry(F: Tensor, b: Tensor, v: Tensor, u: Tensor, J: int, w: int, 
 
 
 def _numba_geometry(F: Tensor, valid: Tensor, w: int, h: int, K: int) -> dict:
-    """All valid pairs at once for the compiled path: ``b``, ``v``, ``u`` (P,), ``query`` (P, h*w) int64 (each
+    """All valid pairs at once for the compiled path: ``b``, ``v``, ``u`` (P,), ``query`` (P, h*w) int32 (each
     pixel's bin, computed by ``_kernels.query_bins``), ``arc`` (P, 10) float32 numpy (``_arc_columns``) and ``src``
     (P,) int64 numpy, the source heatmap ``b * V + u`` of each pair."""
     V = F.shape[1]
@@ -546,7 +554,7 @@ def _geometry(
             return hit
     if compiled:
         out = ([_numba_geometry(F, valid, w, h, K)] if bool(valid.any()) else [], {})
-        if key is not None:
+        if key is not None and 4 * w * h * int(valid.sum()) <= _CACHE_MAX_BYTES:
             _CACHE[key] = out
             while len(_CACHE) > _CACHE_SIZE:
                 _CACHE.popitem(last=False)
@@ -810,7 +818,7 @@ def epipolar_weighted_sum(
             heatmaps, F, valid, n_lines, min_value, False, 0, max_cells, geometry)), (None,) * 5)
         if b is None:  # no valid pair
             b = v = u = torch.zeros(0, dtype=torch.long)
-            best, query = heatmaps.new_zeros(0, n_lines + 1, J), torch.zeros(0, hw, dtype=torch.long)
+            best, query = heatmaps.new_zeros(0, n_lines + 1, J), torch.zeros(0, hw, dtype=torch.int32)
         wts = torch.stack([wt[b, v, u].to(torch.float32) for wt in wl], 1).contiguous().numpy()  # (P, nm, J)
         sums = torch.from_numpy(_kernels.weighted_sums(
             best.transpose(1, 2).contiguous().numpy(), query.numpy(), (b * V + v).numpy(), wts, heat, sw))

@@ -6,9 +6,9 @@
 #                                        # stages) and weight nets; estimated 2-2.5 hours on an idle 2-core
 #                                        # machine (data ~10 min, backbone ~2.3 min per epoch, fusion + eval
 #                                        # ~20 min), not timed end to end
-#   scripts/reproduce.sh --quick         # the same pipeline, tiny: capsule bodies, few frames and steps
-#                                        # (~35 min on a loaded 2-core machine: its 30-step backbone gives dense
-#                                        # heatmaps, which make the fusion slow)
+#   scripts/reproduce.sh --quick         # the same pipeline, tiny: capsule bodies, few frames and steps; a
+#                                        # machinery check, its figures mean nothing (2 min 7 s on the 2-core
+#                                        # machine beside a training job, 14 Dec 2026)
 #   scripts/reproduce.sh --quick --backbone gt-noisy   # pseudo-backbone, no backbone training: ~2 min
 #                                        # (machinery check only; results labelled as such)
 #   scripts/reproduce.sh --out DIR --workers K --threads T

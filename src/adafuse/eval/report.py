@@ -48,6 +48,16 @@ def goals(results: dict) -> dict:
     return out
 
 
+def _shown(path: Any) -> Any:
+    """A path as written in the report: relative to the working directory when inside it (portable docs)."""
+    if not isinstance(path, str) or not Path(path).is_absolute():
+        return path
+    try:
+        return str(Path(path).relative_to(Path.cwd()))
+    except ValueError:
+        return path
+
+
 def markdown(results: dict, plots: dict[str, str] | None = None) -> str:
     """The report as markdown text."""
     plots = plots or {}
@@ -56,8 +66,8 @@ def markdown(results: dict, plots: dict[str, str] | None = None) -> str:
     if s.get("backbone") == "gt-noisy":
         L += ["> **Backbone: `gt-noisy` pseudo-backbone** (Gaussian heatmaps at the true projections, occluded joints",
               "> displaced/weakened). NOT a trained network: these figures test the machinery, not the paper's claims.", ""]
-    L += [f"Data `{s.get('data')}` split `{s.get('split')}`, {s.get('frames')} frames, {s.get('views')} views, "
-          f"{s.get('joints')} joints; backbone `{s.get('backbone')}`; RANSAC threshold {s.get('ransac_threshold_px')} px; "
+    L += [f"Data `{_shown(s.get('data'))}` split `{s.get('split')}`, {s.get('frames')} frames, {s.get('views')} views, "
+          f"{s.get('joints')} joints; backbone `{_shown(s.get('backbone'))}`; RANSAC threshold {s.get('ransac_threshold_px')} px; "
           f"PCKh@{s.get('pckh_t')} with head length {100 * (s.get('pckh_head_fraction') or 0):.1f}% of the box width.", "",
           f"MPJPE: {s.get('mpjpe')}.", ""]
     m = results.get("methods", {})

@@ -2,10 +2,10 @@
 # Reproduce the evaluation report from nothing, in one command:
 #   generate data -> train the backbone -> train the fusion weight nets -> evaluate.
 #
-#   scripts/reproduce.sh                 # CPU-sized default: the shipped backbone's recipe (40 epochs in three
-#                                        # stages) and weight nets; estimated 2-2.5 hours on an idle 2-core
-#                                        # machine (data ~10 min, backbone ~2.3 min per epoch, fusion + eval
-#                                        # ~20 min), not timed end to end
+#   scripts/reproduce.sh                 # CPU-sized default: the shipped backbone's recipe (60 epochs in four
+#                                        # stages) and weight nets; estimated 2.5-3 hours on an idle 2-core
+#                                        # machine (data ~10 min, backbone ~2 min per epoch, fusion + eval
+#                                        # ~10 min), not timed end to end
 #   scripts/reproduce.sh --quick         # the same pipeline, tiny: capsule bodies, few frames and steps; a
 #                                        # machinery check, its figures mean nothing (2 min 7 s on the 2-core
 #                                        # machine beside a training job, 14 Dec 2026)
@@ -115,8 +115,8 @@ if [[ -z "$BACKBONE" ]]; then
   mkconfig "$BB_BASE" "$OUT/backbone.toml" adafuse.config.backbone.BackboneConfig \
     "data.root=\"$DATA\"" "run_dir=\"$OUT/backbone\"" "threads=$THREADS" "${BB_SET[@]}"
   "${ADAFUSE[@]}" train backbone --config "$OUT/backbone.toml" --resume
-  if [[ $QUICK == 0 ]]; then  # the shipped backbone's two warm restarts: epochs 11-18, then 19-40
-    for stage in continue stage3; do
+  if [[ $QUICK == 0 ]]; then  # the shipped backbone's three warm restarts: epochs 11-18, 19-40, 41-60
+    for stage in continue stage3 stage4; do
       mkconfig "$ROOT/configs/backbone-cpu-$stage.toml" "$OUT/backbone-$stage.toml" \
         adafuse.config.backbone.BackboneConfig "data.root=\"$DATA\"" "run_dir=\"$OUT/backbone\"" "threads=$THREADS"
       "${ADAFUSE[@]}" train backbone --config "$OUT/backbone-$stage.toml" --resume

@@ -328,12 +328,17 @@ def test_compiled_agrees_with_torch_path(seed):
     assert torch.equal(linemax_fast(H, F, valid), Mn)  # "auto" takes the compiled path here
 
 
+def _float_rig(B: int, V: int, J: int, size: tuple[int, int], seed: int):
+    """F, valid of a random circular rig and float32 random heatmaps on it (the compiled path's input)."""
+    _, cams_hm, _ = circle_rig(B, V, size, seed=seed)
+    F, valid = fundamental_matrices(cams_hm)
+    return F, valid, random_heatmaps(B, V, J, size, seed).float()
+
+
 @needs_numba
 def test_compiled_weighted_sums_and_self_weights():
     size = (22, 18)
-    _, cams_hm, _ = circle_rig(2, 3, size, seed=4)
-    F, valid = fundamental_matrices(cams_hm)
-    H = random_heatmaps(2, 3, 3, size, 4).float()
+    F, valid, H = _float_rig(2, 3, 3, size, 4)
     g = torch.Generator().manual_seed(4)
     w = [torch.rand(2, 3, 3, 3, generator=g) for _ in range(2)]
     sw = [torch.rand(2, 3, 3, generator=g) for _ in range(2)]
@@ -396,10 +401,7 @@ def test_backend_choice_and_errors():
 @needs_numba
 def test_compiled_linemax_with_trainable_weights():
     """Weight-net training with a frozen backbone: compiled line-max, differentiable weighted sum."""
-    size = (16, 12)
-    _, cams_hm, _ = circle_rig(1, 3, size, seed=5)
-    F, valid = fundamental_matrices(cams_hm)
-    H = random_heatmaps(1, 3, 2, size, 5).float()
+    F, valid, H = _float_rig(1, 3, 2, (16, 12), 5)
     w = torch.rand(1, 3, 3, 2, generator=torch.Generator().manual_seed(5)).requires_grad_(True)
     sw = torch.rand(1, 3, 2, generator=torch.Generator().manual_seed(6)).requires_grad_(True)
     s = epipolar_weighted_sum(H, F, w, valid, n_lines=128, self_weights=sw)

@@ -176,7 +176,6 @@ class Renderer:
         key = cams.K[v].tobytes() + cams.dist[v].tobytes() + cams.size[v].tobytes()
         if key in self._remaps:
             return self._remaps[key]
-        import cv2
 
         W, H = int(cams.size[v, 0]), int(cams.size[v, 1])
         K, d = cams.K[v], cams.dist[v]

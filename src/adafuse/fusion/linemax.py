@@ -67,6 +67,7 @@ import math
 import threading
 from collections import OrderedDict
 
+import numpy as np
 import torch
 import torch.nn.functional as tnf
 from torch import Tensor
@@ -540,6 +541,13 @@ def _numba_geometry(F: Tensor, valid: Tensor, w: int, h: int, K: int) -> dict:
     return {"b": bb, "v": vv, "u": uu, "query": query, "arc": arc, "src": (bb * V + uu).numpy()}
 
 
+def _cache_put(key: tuple, entry: tuple) -> None:
+    """Keep ``entry`` under ``key``, dropping the least recently used beyond ``_CACHE_SIZE``."""
+    _CACHE[key] = entry
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+
+
 def _geometry(
     F: Tensor, valid: Tensor, J: int, w: int, h: int, K: int, chunk: int, compiled: bool = False,
 ) -> tuple[list[dict], dict]:
@@ -557,9 +565,7 @@ def _geometry(
     if compiled:
         out = ([_numba_geometry(F, valid, w, h, K)] if bool(valid.any()) else [], {})
         if key is not None and 4 * w * h * int(valid.sum()) <= _CACHE_MAX_BYTES:
-            _CACHE[key] = out
-            while len(_CACHE) > _CACHE_SIZE:
-                _CACHE.popitem(last=False)
+            _cache_put(key, out)
         return out
     full = key is not None and key in _SEEN
     if full:  # bound the memory: per pair three (h*w) int64 tables, plus the output index of each function
@@ -575,14 +581,24 @@ def _geometry(
     if key is not None:
         if full:
             _SEEN.pop(key, None)
-            _CACHE[key] = out
-            while len(_CACHE) > _CACHE_SIZE:
-                _CACHE.popitem(last=False)
+            _cache_put(key, out)
         else:
             _SEEN[key] = True
             while len(_SEEN) > 4 * _CACHE_SIZE:
                 _SEEN.popitem(last=False)
     return out
+
+
+def _compiled_bins(heatmaps: Tensor, geometry: list[dict], min_value: float, max_cells: int, K: int):
+    """The compiled path's bin maxima of all pairs: ``(g, best)`` with ``g`` the single chunk of
+    ``_numba_geometry`` and ``best`` (P, J, K + 1) float32 numpy (bin K: 0), or None without valid pairs."""
+    if not geometry:
+        return None
+    B, V, J, h, w = heatmaps.shape
+    heat = heatmaps.detach().reshape(B * V * J, h * w).contiguous().numpy()
+    start, cells, vals = _kernels.select_cells(heat, float(min_value), max(1, int(max_cells)))
+    g = geometry[0]
+    return g, _kernels.bin_maxima(g["src"], g["arc"], start, cells, vals, J, w, K)
 
 
 def _pair_linemax(
@@ -612,12 +628,9 @@ def _pair_linemax(
             yield b, v, u, torch.cat([best, best.new_zeros(P, 1, J)], 1), query  # (P, K + 1, J), (P, hw)
         return
     K = n_lines
-    if geometry and "arc" in geometry[0]:  # the compiled path (no gradients): one chunk of all pairs
-        heat = heatmaps.detach().reshape(B * V * J, hw).contiguous().numpy()
-        start, cells, vals = _kernels.select_cells(heat, float(min_value), max(1, int(max_cells)))
-        for g in geometry:
-            best = torch.from_numpy(_kernels.bin_maxima(g["src"], g["arc"], start, cells, vals, J, w, K))
-            yield g["b"], g["v"], g["u"], best.transpose(1, 2), g["query"]  # (P, K + 1, J), (P, hw)
+    if geometry and "arc" in geometry[0]:  # the compiled path's bins, for a weighting that needs gradients
+        g, best = _compiled_bins(heatmaps, geometry, min_value, max_cells, K)
+        yield g["b"], g["v"], g["u"], torch.from_numpy(best).transpose(1, 2), g["query"]  # (P, K + 1, J), (P, hw)
         return
     value, jc = _selected_cells(heatmaps, min_value, max_cells)
     sel_ok = jc.clamp_min(-1).add_(1).clamp_max_(1)  # (B*V, n) 1, 0 in the padding
@@ -733,12 +746,13 @@ def linemax_fast(
     compiled = _use_compiled(backend, heatmaps, exact)
     geometry, scratch = (None, {}) if exact else _geometry(F, valid, J, w, h, n_lines, max(1, pair_chunk), compiled)
     if compiled:  # one compiled gather straight into a contiguous (B, V, V, J, h, w)
-        out = None
-        for b, v, u, best, query in _pair_linemax(heatmaps, F, valid, n_lines, min_value, False, 0, max_cells, geometry):
-            target = ((b * V + v) * V + u).numpy()
-            best = best.transpose(1, 2).contiguous().numpy()  # (P, J, K + 1), already contiguous
-            out = torch.from_numpy(_kernels.assemble(best, query.numpy(), target, B * V * V))
-        return heatmaps.new_zeros(B, V, V, J, h, w) if out is None else out.view(B, V, V, J, h, w)
+        found = _compiled_bins(heatmaps, geometry, min_value, max_cells, n_lines)
+        if found is None:
+            return heatmaps.new_zeros(B, V, V, J, h, w)
+        g, best = found
+        target = ((g["b"] * V + g["v"]) * V + g["u"]).numpy()
+        out = _kernels.assemble(best, g["query"].numpy(), target, B * V * V)
+        return torch.from_numpy(out).view(B, V, V, J, h, w)
     rows = scratch.get("rows")
     tables, offset = [], 0
     build = rows is None
@@ -816,14 +830,17 @@ def epipolar_weighted_sum(
         sw = torch.stack(sl) if sl else heatmaps.new_zeros(nm, B, V, J)
         sw = sw.to(torch.float32).reshape(nm, B * V, J).contiguous().numpy()
         heat = heatmaps.detach().reshape(B * V, J, hw).contiguous().numpy()
-        b, v, u, best, query = next(iter(_pair_linemax(
-            heatmaps, F, valid, n_lines, min_value, False, 0, max_cells, geometry)), (None,) * 5)
-        if b is None:  # no valid pair
-            b = v = u = torch.zeros(0, dtype=torch.long)
-            best, query = heatmaps.new_zeros(0, n_lines + 1, J), torch.zeros(0, hw, dtype=torch.int32)
+        found = _compiled_bins(heatmaps, geometry, min_value, max_cells, n_lines)
+        if found is None:  # no valid pair: the views' own terms only
+            none = torch.zeros(0, dtype=torch.long)
+            g = {"b": none, "v": none, "u": none, "query": torch.zeros(0, hw, dtype=torch.int32)}
+            best = np.zeros((0, J, n_lines + 1), np.float32)
+        else:
+            g, best = found
+        b, v, u = g["b"], g["v"], g["u"]
         wts = torch.stack([wt[b, v, u].to(torch.float32) for wt in wl], 1).contiguous().numpy()  # (P, nm, J)
         sums = torch.from_numpy(_kernels.weighted_sums(
-            best.transpose(1, 2).contiguous().numpy(), query.numpy(), (b * V + v).numpy(), wts, heat, sw))
+            best, g["query"].numpy(), (b * V + v).numpy(), wts, heat, sw))
         outs = [sums[i].view(B, V, J, h, w) for i in range(nm)]
         return outs if many else outs[0]
     bags = scratch.get("bags")

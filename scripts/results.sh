@@ -2,8 +2,10 @@
 # The committed command behind docs/results.{md,json}: train the weight nets on the cached heatmaps of a
 # trained backbone, then run the whole evaluation (five methods, camera sweep, ablation, generalisation).
 #
-#   scripts/results.sh [BACKBONE_CKPT]     (default: the shipped src/adafuse/assets/backbone-cpu/model.pt)
+#   scripts/results.sh [--flip-test] [BACKBONE_CKPT]   (default: the shipped src/adafuse/assets/backbone-cpu/model.pt)
 #
+# --flip-test: the backbone's heatmaps with its test-time flip (`[cache] flip_test = true`), weight nets trained on
+# them; outputs under runs/exp-flip/ and docs/results-flip.* instead.
 # Needs the datasets (same seeds as scripts/reproduce.sh):
 #   adafuse generate --out runs/data/op-default --frames 2000 --seed 0 --size 256
 #   adafuse generate --out runs/data/ring4 --frames 400 --seed 1 --rig ring4
@@ -13,22 +15,26 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 PY="${PYTHON:-$ROOT/.venv/bin/python}"
+EXP=runs/exp; DOC=docs/results; FLIP=false
+if [[ "${1:-}" == "--flip-test" ]]; then EXP=runs/exp-flip; DOC=docs/results-flip; FLIP=true; shift; fi
 BACKBONE="${1:-src/adafuse/assets/backbone-cpu/model.pt}"
 export OMP_WAIT_POLICY=PASSIVE
+mkdir -p "$EXP"
+printf '[cache]\nflip_test = %s\n' "$FLIP" > "$EXP/eval.toml"
 for name in full appearance geometry ring4 ring6; do
-  cfg="runs/exp/fusion-$name.toml"
-  mkdir -p runs/exp
-  sed "s#^backbone = .*#backbone = \"$BACKBONE\"#" "configs/experiment/fusion-$name.toml" > "$cfg"
+  cfg="$EXP/fusion-$name.toml"
+  sed -e "s#^backbone = .*#backbone = \"$BACKBONE\"#" -e "s#^out = \"runs/exp/#out = \"$EXP/#" \
+    -e "s#^\\[cache\\]#[cache]\\nflip_test = $FLIP#" "configs/experiment/fusion-$name.toml" > "$cfg"
   "$PY" -m adafuse.cli train fusion --config "$cfg" --resume --quiet
 done
 "$PY" -m adafuse.cli evaluate --data runs/data/op-default --backbone "$BACKBONE" \
-  --fusion runs/exp/fusion-full/weight_net.pt \
-  --fusion-appearance runs/exp/fusion-appearance/weight_net.pt --fusion-geometry runs/exp/fusion-geometry/weight_net.pt \
-  --rig ring4=runs/data/ring4,runs/exp/fusion-ring4/weight_net.pt \
-  --rig ring6=runs/data/ring6,runs/exp/fusion-ring6/weight_net.pt \
-  --cache runs/exp/cache --out runs/exp/eval --json runs/exp/results.json --quiet
-mkdir -p docs/results
-sed -E 's#\]\(([a-z_]+\.png)\)#](results/\1)#' runs/exp/eval/report.md > docs/results.md
-cp runs/exp/results.json docs/results.json
-cp runs/exp/eval/*.png docs/results/ 2>/dev/null || true
-echo "results: docs/results.md"
+  --fusion "$EXP/fusion-full/weight_net.pt" \
+  --fusion-appearance "$EXP/fusion-appearance/weight_net.pt" --fusion-geometry "$EXP/fusion-geometry/weight_net.pt" \
+  --rig "ring4=runs/data/ring4,$EXP/fusion-ring4/weight_net.pt" \
+  --rig "ring6=runs/data/ring6,$EXP/fusion-ring6/weight_net.pt" \
+  --config "$EXP/eval.toml" --cache runs/exp/cache --out "$EXP/eval" --json "$EXP/results.json" --quiet
+mkdir -p "$DOC"
+sed -E "s#\\]\\(([a-z_]+\\.png)\\)#]($(basename "$DOC")/\\1)#" "$EXP/eval/report.md" > "$DOC.md"
+cp "$EXP/results.json" "$DOC.json"
+cp "$EXP"/eval/*.png "$DOC/" 2>/dev/null || true
+echo "results: $DOC.md"

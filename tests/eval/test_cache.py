@@ -95,3 +95,27 @@ def test_growing_a_cache_keeps_full_shards(tmp_path):
 def test_unfinished_cache_is_an_error(tmp_path):
     with pytest.raises(AdafuseError, match="meta.json"):
         load_cache(tmp_path)
+
+
+def test_the_flip_test_setting_identifies_a_checkpoint_cache(tmp_path):
+    from adafuse.config.backbone import BackboneConfig, ModelConfig
+    from adafuse.config.base import config_to_dict
+    from adafuse.eval.cache import cache_folder, make_predictor
+    from adafuse.models.simplebaseline import build_network
+    from adafuse.train.checkpoint import save_atomic
+
+    cfg = BackboneConfig(model=ModelConfig(depth=18, width=8, deconv_channels=16), input_size=(64, 64),
+                         heatmap_size=(16, 16))
+    save_atomic({"config": config_to_dict(cfg), "model": build_network(cfg).state_dict()}, tmp_path / "model.pt")
+    images = torch.randint(0, 255, (1, 2, 80, 100, 3), dtype=torch.uint8)
+    batch = {"images": images, "box": torch.tensor([10.0, 10.0, 60.0, 70.0]).expand(1, 2, 4)}
+    out = {}
+    for flip in (True, False):
+        predict, meta = make_predictor(str(tmp_path / "model.pt"), PseudoBackboneConfig(), flip_test=flip)
+        assert meta.get("flip_test", False) is flip
+        out[flip] = predict(batch)[0]
+    assert out[True].shape == out[False].shape == (1, 2, 15, 16, 16)
+    assert (out[True] - out[False]).abs().max() > 0.01 * out[False].abs().max()
+    assert make_predictor("gt-noisy", PseudoBackboneConfig(), flip_test=True)[1].get("flip_test") is None
+    folders = {cache_folder("c", "o", "d", "val", str(tmp_path / "model.pt"), flip) for flip in (True, False)}
+    assert len(folders) == 2 and any(f.name.endswith("-flip") for f in folders)

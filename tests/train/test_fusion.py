@@ -104,6 +104,9 @@ def test_train_resume_and_load(cache, tmp_path):
     other = FusionTrainConfig(**{**resumed.__dict__, "loss": "robust", "epochs": 3})
     with pytest.raises(AdafuseError, match="loss"):
         TF.train_from_caches(other, cache, None, resume=True, progress=False)
+    flipped = FusionTrainConfig(**{**resumed.__dict__, "cache": CacheConfig(flip_test=True), "epochs": 3})
+    with pytest.raises(AdafuseError, match="flip_test"):
+        TF.train_from_caches(flipped, cache, None, resume=True, progress=False)
 
 
 def test_cli_trains_from_an_annotation_folder(tmp_path):

@@ -3,7 +3,8 @@
 Each figure is the median over repeats of one ``Backbone.predict`` call on V views of 640 x 480 images (crop,
 network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBaseline at its shipped CPU setting
 (ResNet-18 width 32, 128 px -> 32 x 32) and at the paper's (ResNet-50, 256 px -> 64 x 64), random weights (speed
-does not depend on them); BlazePose full (and lite/heavy when cached) through ai-edge-litert. The goal is the
+does not depend on them), without the test-time flip, and the shipped setting with it (its default: two network
+passes, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached) through ai-edge-litert. The goal is the
 pretrained model at <= 30 ms per view on this 2-core CPU.
 """
 
@@ -44,8 +45,13 @@ def run(args: argparse.Namespace) -> dict:
     for key, (depth, width, dc, size) in settings.items():
         if quick and key != "simplebaseline":
             continue
-        bb = SimpleBaseline(PoseResNet(depth, 15, width, dc).eval(), (size, size))
+        net = PoseResNet(depth, 15, width, dc).eval()
+        bb = SimpleBaseline(net, (size, size), flip_test=False)
         out[f"{key}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+        if key == "simplebaseline":
+            flip = SimpleBaseline(net, (size, size), flip_test=True)
+            out["simplebaseline_flip_ms_per_view"] = _time(lambda: flip.predict(images, boxes), repeats) / V
+            out["ratio_flip_to_plain"] = out["simplebaseline_flip_ms_per_view"] / out[f"{key}_ms_per_view"]
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

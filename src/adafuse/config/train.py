@@ -36,6 +36,8 @@ class CacheConfig:
     shard_size: int = 64  # frames per shard file
     batch_size: int = 4  # frames per backbone call
     max_frames: int = 0  # 0 = all frames of the split
+    flip_test: bool = False  # SimpleBaseline checkpoints: average with the mirrored crops' heatmaps (a 2nd pass;
+    # on the synthetic validation set AdaFuse is unchanged and NoFuse worse with it: docs/backbones.md)
 
 
 @dataclass(frozen=True)

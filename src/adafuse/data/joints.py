@@ -19,3 +19,32 @@ OCCLUSION_PERSON_BONES: tuple[tuple[int, int], ...] = (
 
 # Left/right swap permutation (for flips and symmetric metrics).
 OCCLUSION_PERSON_FLIP: tuple[int, ...] = (0, 4, 5, 6, 1, 2, 3, 7, 8, 12, 13, 14, 9, 10, 11)
+
+_SIDE_PREFIXES: tuple[tuple[str, str], ...] = (("left", "right"), ("l", "r"))
+
+
+def flip_permutation(names: tuple[str, ...] | list[str]) -> tuple[int, ...]:
+    """Index of each joint's mirror image: the joint whose name swaps a leading left/right (or l/r) prefix.
+
+    Joints without a counterpart in ``names`` (root, neck, ...) map to themselves. For ``OCCLUSION_PERSON`` this is
+    ``OCCLUSION_PERSON_FLIP``.
+
+    Args:
+        names: (J,) joint names.
+
+    Returns:
+        (J,) indices: heatmaps of a mirrored image, reindexed by it, are in the original joint order.
+    """
+    index = {n: i for i, n in enumerate(names)}
+    out = []
+    for i, n in enumerate(names):
+        mate = i
+        for a, b in _SIDE_PREFIXES:
+            for p, q in ((a, b), (b, a)):
+                if n.startswith(p) and q + n[len(p):] in index:
+                    mate = index[q + n[len(p):]]
+                    break
+            if mate != i:
+                break
+        out.append(mate)
+    return tuple(out)

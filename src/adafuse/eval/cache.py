@@ -173,9 +173,10 @@ def backbone_predictor(backbone: Any) -> Predictor:
 PRETRAINED = "pretrained"
 
 
-def load_backbone(spec: str) -> Any:
-    """A backbone from a spec: a SimpleBaseline checkpoint path (``adafuse train backbone``), or
-    ``pretrained[:VARIANT]`` for MediaPipe BlazePose (``adafuse.models.pretrained``, variant lite/full/heavy)."""
+def load_backbone(spec: str, flip_test: bool = False) -> Any:
+    """A backbone from a spec: a SimpleBaseline checkpoint path (``adafuse train backbone``; ``flip_test``: its
+    test-time flip), or ``pretrained[:VARIANT]`` for MediaPipe BlazePose (``adafuse.models.pretrained``, variant
+    lite/full/heavy; no flip)."""
     if spec == PRETRAINED or spec.startswith(PRETRAINED + ":"):
         from adafuse.models.pretrained import BlazePose
 
@@ -183,12 +184,14 @@ def load_backbone(spec: str) -> Any:
         return BlazePose(variant)
     from adafuse.models.simplebaseline import SimpleBaseline
 
-    return SimpleBaseline.from_checkpoint(spec)
+    return SimpleBaseline.from_checkpoint(spec, flip_test=flip_test)
 
 
-def make_predictor(backbone: str, pseudo: PseudoBackboneConfig) -> tuple[Predictor, dict[str, Any]]:
-    """A predictor for ``backbone`` ("gt-noisy", "pretrained[:VARIANT]" or a checkpoint path) and the metadata
-    that identifies it (so a cache made by another backbone is never reused)."""
+def make_predictor(backbone: str, pseudo: PseudoBackboneConfig, flip_test: bool = False
+                   ) -> tuple[Predictor, dict[str, Any]]:
+    """A predictor for ``backbone`` ("gt-noisy", "pretrained[:VARIANT]" or a checkpoint path; ``flip_test`` for a
+    checkpoint) and the metadata that identifies it (so a cache made by another backbone or setting is never
+    reused)."""
     if backbone == GT_NOISY:
         return pseudo_predictor(pseudo), {"backbone": GT_NOISY, "pseudo": config_to_dict(pseudo)}
     if backbone == PRETRAINED or backbone.startswith(PRETRAINED + ":"):
@@ -197,8 +200,9 @@ def make_predictor(backbone: str, pseudo: PseudoBackboneConfig) -> tuple[Predict
     if not p.exists():
         raise FileNotFoundError(f"backbone checkpoint {backbone!r} not found (or use 'gt-noisy' / 'pretrained')")
     st = p.stat()
-    return backbone_predictor(load_backbone(backbone)), {
+    return backbone_predictor(load_backbone(backbone, flip_test)), {
         "backbone": str(p.resolve()), "backbone_size": st.st_size, "backbone_mtime": int(st.st_mtime),
+        **({"flip_test": True} if flip_test else {}),  # caches made before the option stay valid
     }
 
 
@@ -327,16 +331,17 @@ def open_split(data: str, split: str, need_images: bool) -> Sequence[dict[str, A
     return MultiViewDataset(data, split, load_images=need_images)
 
 
-def cache_folder(root: str, out: str, data: str, split: str, backbone: str) -> Path:
+def cache_folder(root: str, out: str, data: str, split: str, backbone: str, flip_test: bool = False) -> Path:
     """The heatmap cache folder of one dataset split and backbone:
-    ``<root or out/cache>/<dataset folder name>/<split>-<backbone tag>`` (a checkpoint's tag carries a hash of its
-    path, so two ``model.pt`` of different runs never share a folder)."""
+    ``<root or out/cache>/<dataset folder name>/<split>-<backbone tag>[-flip]`` (a checkpoint's tag carries a hash
+    of its path, so two ``model.pt`` of different runs never share a folder; ``-flip``: a checkpoint's caches made
+    with its test-time flip)."""
     base = Path(root) if root else Path(out) / "cache"
     if backbone == GT_NOISY or backbone.startswith("pretrained"):
         tag = backbone.replace(":", "-")
     else:
         p = Path(backbone).resolve()
-        tag = f"{p.stem}-{hashlib.sha1(str(p).encode()).hexdigest()[:8]}"
+        tag = f"{p.stem}-{hashlib.sha1(str(p).encode()).hexdigest()[:8]}" + ("-flip" if flip_test else "")
     return base / Path(data).resolve().name / f"{split}-{tag}"
 
 
@@ -345,7 +350,7 @@ def cached_split(
     progress: bool = True,
 ) -> FrameCache:
     """Build (if needed) and load the heatmap cache of one dataset split for one backbone."""
-    predict, meta = make_predictor(backbone, pseudo)
+    predict, meta = make_predictor(backbone, pseudo, cache.flip_test)
     need_images = backbone != GT_NOISY
     samples = open_split(data, split, need_images)
     meta = dict(meta, data=str(Path(data).resolve()), split=split)

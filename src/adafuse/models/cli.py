@@ -26,6 +26,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--frames", type=int, default=0, help="evaluate on N evenly spread frames (default all)")
     ev.add_argument("--batch", type=int, default=4, help="frames per call")
     ev.add_argument("--threads", type=int, default=0, help="torch / interpreter threads (0: default)")
+    ev.add_argument("--flip-test", action="store_true",
+                    help="SimpleBaseline: test-time flip (average with the mirrored crops' heatmaps)")
     ev.add_argument("--out", help="also write the JSON result to this file")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
     rp = sub.add_parser("report", help="markdown tables from `models evaluate --out` JSON files")
@@ -80,8 +82,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     else:
         from adafuse.models.simplebaseline import SimpleBaseline
 
-        backbone = SimpleBaseline.shipped() if args.backbone == "simplebaseline" else SimpleBaseline.from_checkpoint(args.backbone)
+        flip = {"flip_test": args.flip_test}
+        backbone = (SimpleBaseline.shipped(**flip) if args.backbone == "simplebaseline"
+                    else SimpleBaseline.from_checkpoint(args.backbone, **flip))
     result = {"backbone": args.backbone, "data": args.data, "split": args.split,
+              "flip_test": bool(getattr(backbone, "flip_test", False)),
               **evaluate(backbone, MultiViewDataset(args.data, args.split), args.frames, args.batch, progress=not args.json)}
     text = json.dumps(result, indent=None if args.json else 1)
     if args.out:

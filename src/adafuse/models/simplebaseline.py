@@ -11,7 +11,7 @@ from typing import Sequence
 import torch
 from torch import Tensor, nn
 
-from adafuse.data.joints import OCCLUSION_PERSON
+from adafuse.data.joints import OCCLUSION_PERSON, flip_permutation
 from adafuse.errors import ConfigError, MissingDependencyError
 from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.crops import crop_boxes, input_to_heatmap
@@ -157,6 +157,26 @@ class PoseResNet(nn.Module):
         return self.head(self.deconv(self.backbone(x)))
 
 
+def flip_test_heatmaps(net: nn.Module, crops: Tensor, flip_index: Sequence[int]) -> Tensor:
+    """Test-time flip (SimpleBaseline's FLIP_TEST): the mean of the heatmaps of the crops and of their mirror images.
+
+    The mirror image's heatmaps are mirrored back and their channels reindexed by ``flip_index`` (left <-> right).
+    With cell centres at ``x_hm = (x_in + 0.5) / stride - 0.5`` (``input_to_heatmap``), mirroring the input about its
+    centre mirrors the heatmap about its centre exactly, so no shift is needed.
+
+    Args:
+        net: (N, 3, H, W) -> (N, J, h, w) heatmap network.
+        crops: (N, 3, H, W) float crops.
+        flip_index: (J,) the mirror joint of each channel (``adafuse.data.joints.flip_permutation``).
+
+    Returns:
+        (N, J, h, w) heatmaps.
+    """
+    both = net(torch.cat([crops, crops.flip(-1)]))
+    plain, mirrored = both.chunk(2)
+    return (plain + mirrored.flip(-1)[:, list(flip_index)]) / 2
+
+
 class SimpleBaseline(Backbone):
     """``Backbone`` around a ``PoseResNet``: crops each view by its box, runs the network, returns the affines.
 
@@ -166,11 +186,18 @@ class SimpleBaseline(Backbone):
         padding: box padding factor of the crops.
         joint_names: names of the heatmap channels.
         batch_size: views per forward pass (bounds memory).
+        flip_test: average with the mirrored crop's heatmaps (``flip_test_heatmaps``; a second network pass). Off
+            by default: on the synthetic validation set it raises 2D PCKh but not AdaFuse's 3D accuracy, and
+            NoFuse's 3D error grows (docs/backbones.md).
     """
 
     def __init__(self, net: PoseResNet, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
-                 joint_names: Sequence[str] = OCCLUSION_PERSON, batch_size: int = 64) -> None:
+                 joint_names: Sequence[str] = OCCLUSION_PERSON, batch_size: int = 64, flip_test: bool = False) -> None:
         self.net = net
+        if len(joint_names) != net.head.out_channels:
+            raise ConfigError(f"{len(joint_names)} joint names for a network with {net.head.out_channels} heatmaps")
+        self.flip_test = bool(flip_test)
+        self.flip_index = flip_permutation(tuple(joint_names))
         self.input_size = (int(input_size[0]), int(input_size[1]))
         self.heatmap_size = (self.input_size[0] // net.stride, self.input_size[1] // net.stride)
         self.padding = padding
@@ -208,7 +235,9 @@ class SimpleBaseline(Backbone):
         B, V = images.shape[:2]
         crops, A = crop_boxes(images, boxes, self.input_size, self.padding)
         flat = crops.flatten(0, 1)
-        hm = torch.cat([self.net(flat[i : i + self.batch_size]) for i in range(0, flat.shape[0], self.batch_size)])
+        step = max(1, self.batch_size // 2) if self.flip_test else self.batch_size
+        run = (lambda x: flip_test_heatmaps(self.net, x, self.flip_index)) if self.flip_test else self.net
+        hm = torch.cat([run(flat[i : i + step]) for i in range(0, flat.shape[0], step)])
         affine = input_to_heatmap(self.input_size, self.heatmap_size, A.dtype) @ A
         return HeatmapOutput(hm.unflatten(0, (B, V)), affine)
 

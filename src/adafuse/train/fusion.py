@@ -202,7 +202,8 @@ class CacheSource:
 
 class FinetuneSource:
     """Training frames run through a SimpleBaseline that trains jointly (batch norms in eval mode, as frozen
-    statistics); its heatmaps are recomputed from the images at every step."""
+    statistics); its heatmaps are recomputed from the images at every step (with the test-time flip when
+    ``cache.flip_test``, as the heatmaps of a frozen backbone's cache)."""
 
     def __init__(self, cfg: FusionTrainConfig) -> None:
         from adafuse.data.dataset import MultiViewDataset
@@ -210,7 +211,7 @@ class FinetuneSource:
 
         if cfg.backbone == GT_NOISY or cfg.backbone.startswith(PRETRAINED):
             raise ConfigError(f"finetune_backbone needs a SimpleBaseline checkpoint, not backbone={cfg.backbone!r}")
-        self.backbone = SimpleBaseline.from_checkpoint(cfg.backbone)
+        self.backbone = SimpleBaseline.from_checkpoint(cfg.backbone, flip_test=cfg.cache.flip_test)
         self.backbone_config = load(cfg.backbone)["config"]
         self.net = self.backbone.net
         self.net.eval()  # BN in eval mode; gradients still flow to every weight
@@ -224,13 +225,16 @@ class FinetuneSource:
 
     def batch(self, idx: Tensor) -> CachedBatch:
         from adafuse.models.crops import crop_boxes, input_to_heatmap
+        from adafuse.models.simplebaseline import flip_test_heatmaps
 
         keys = [int(i) for i in idx]
         d = collate_samples([self.train_set[k] for k in keys], keys, need_images=True)
         bb = self.backbone
         self.net.eval()
         crops, A = crop_boxes(d["images"], d["box"].float(), bb.input_size, bb.padding)
-        hm = self.net(crops.flatten(0, 1)).unflatten(0, crops.shape[:2]).contiguous()
+        flat = crops.flatten(0, 1)
+        hm = flip_test_heatmaps(self.net, flat, bb.flip_index) if bb.flip_test else self.net(flat)
+        hm = hm.unflatten(0, crops.shape[:2]).contiguous()
         affine = input_to_heatmap(bb.input_size, bb.heatmap_size, A.dtype) @ A
         return CachedBatch(hm, affine.float(), d["cameras"], d["joints_world"].float(), d["joints_2d"].float(),
                            d["in_image"].bool(), d["occluded"].bool(), d["box"].float(), torch.as_tensor(keys))
@@ -290,6 +294,10 @@ def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progre
             if old.get(key) != getattr(cfg, key):
                 raise AdafuseError(f"--resume: {last} was trained with {key}={old.get(key)!r}, the config says "
                                    f"{getattr(cfg, key)!r}; choose another out folder")
+        old_flip = bool(old.get("cache", {}).get("flip_test", False))
+        if old_flip != cfg.cache.flip_test:
+            raise AdafuseError(f"--resume: {last} was trained with cache.flip_test={old_flip}, the config says "
+                               f"{cfg.cache.flip_test}; choose another out folder")
         net.load_state_dict(ck["weight_net"])
         for name, m in source.modules.items():
             m.load_state_dict(ck["modules"][name])
@@ -369,7 +377,7 @@ def train(cfg: FusionTrainConfig, resume: bool = False, progress: bool = True) -
         # The whole validation split is cached (``evaluate`` reuses the folder when given the same cache dir);
         # only its first ``val_frames`` frames are evaluated each epoch.
         caches[split] = cached_split(cfg.data, split, cfg.backbone, cache_folder(cfg.cache.dir, cfg.out, cfg.data,
-                                     split, cfg.backbone), cfg.cache, cfg.pseudo, progress=progress)
+                                     split, cfg.backbone, cfg.cache.flip_test), cfg.cache, cfg.pseudo, progress=progress)
     return train_from_caches(cfg, caches[cfg.train_split], caches.get(cfg.val_split), resume=resume,
                              progress=progress)
 

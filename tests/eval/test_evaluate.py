@@ -50,6 +50,20 @@ def test_every_method_same_contract(cache, net):
         run_method("magic", b, fc, net)
 
 
+def test_weighted_dlt_uses_nofuse_joints_and_heatmap_maxima(cache, net):
+    from adafuse.geometry.triangulation import triangulate
+
+    b = cache.batch(list(range(8)))
+    fc = default_fusion_config()
+    plain, weighted = run_method("nofuse", b, fc), run_method("nofuse_weighted", b, fc)
+    assert torch.equal(weighted.joints_2d, plain.joints_2d) and torch.equal(weighted.usable, plain.usable)
+    w = plain.usable.float() * b.heatmaps.flatten(-2).amax(-1).float()
+    assert torch.allclose(weighted.joints_3d, triangulate(b.cameras, plain.joints_2d, w).points, atol=1e-5)
+    # the pseudo-backbone weakens occluded joints' heatmaps, so weighting views by their maxima helps
+    accs = E.evaluate_methods(cache, fc, net, EvalConfig(batch_size=4), ["nofuse", "nofuse_weighted"], progress=False)
+    assert accs["nofuse_weighted"].summary()["mpjpe_mm"] < 0.9 * accs["nofuse"].summary()["mpjpe_mm"]
+
+
 def test_exact_heatmaps_give_near_zero_error(tmp_path, net):
     clean = PseudoBackboneConfig(heatmap_size=(48, 48), sigma=1.5, jitter=0.0, visible_amp=(1.0, 1.0))
     c = _cache(tmp_path, n=4, V=4, pseudo=clean, rate=0.0)

@@ -81,7 +81,7 @@ class EvalConfig:
     """``adafuse evaluate``: every method on the same frames, and the paper's analyses."""
 
     split: str = "val"
-    methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "adafuse")
+    methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
     batch_size: int = 8
     max_frames: int = 0  # 0 = all
     ransac_threshold_px: float = 0.0  # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)

@@ -27,7 +27,7 @@ from adafuse.errors import AdafuseError
 from adafuse.eval import metrics as M
 from adafuse.eval.accumulate import MethodAccumulator
 from adafuse.eval.cache import FrameCache
-from adafuse.eval.methods import METHODS, run_method
+from adafuse.eval.methods import METHODS, fusion_of, run_method
 from adafuse.fusion import fuse_methods
 from adafuse.geometry.camera import Cameras
 
@@ -65,7 +65,7 @@ def evaluate_methods(
         raise AdafuseError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
     if "ransac" in names and cfg.ransac_threshold_px <= 0:
         cfg = replace(cfg, ransac_threshold_px=select_ransac_threshold(cache, fusion_config, cfg, progress)["threshold_px"])
-    needed = sorted({"nofuse" if m == "ransac" else m for m in names})
+    needed = sorted({fusion_of(m) for m in names})
     accs = {m: MethodAccumulator(cfg.pckh_t, cfg.pckh_head_fraction) for m in names}
     n = len(cache) if cfg.max_frames <= 0 else min(cfg.max_frames, len(cache))
     bar = tqdm(total=n, desc=desc, unit="frame", disable=not progress, leave=False)
@@ -77,7 +77,7 @@ def evaluate_methods(
             fused = fuse_methods(needed, batch.heatmaps, batch.heatmap_cameras, fusion_config, weight_net)
         for m in names:
             out = run_method(m, batch, fusion_config, weight_net, cfg.ransac_threshold_px, cfg.seed,
-                             fused["nofuse" if m == "ransac" else m])
+                             fused[fusion_of(m)])
             accs[m].add(batch, out)
         bar.update(int(batch.index.numel()))
     bar.close()

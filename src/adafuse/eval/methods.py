@@ -6,7 +6,10 @@ special-cases a method:
 - nofuse / heuristicfuse / scorefuse / adafuse: ``adafuse.fusion.fuse`` on the heatmaps, soft-argmax joints back
   to image pixels (``adafuse.fusion.to_image``), then DLT triangulation of the views the fusion calls usable
   (weight 1) — the low-confidence rule is applied the same way to every method;
-- ransac: NoFuse's 2D joints, triangulated by ``triangulate_ransac`` (its 2D joints are NoFuse's).
+- ransac: NoFuse's 2D joints, triangulated by ``triangulate_ransac`` (its 2D joints are NoFuse's);
+- nofuse_weighted (not in the paper): NoFuse's 2D joints, each usable view's DLT rows weighted by its heatmap
+  maximum (as Pose2Sim's likelihood-weighted triangulation or the algebraic triangulation of Iskakov et al.): a
+  stronger fusion-free baseline, so that the gain of fusing heatmaps is not confused with that of weighting views.
 """
 
 from __future__ import annotations
@@ -22,9 +25,16 @@ from adafuse.eval.cache import CachedBatch
 from adafuse.fusion import fuse, to_image
 from adafuse.geometry.triangulation import triangulate, triangulate_ransac
 
-METHODS: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "adafuse")
+METHODS: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
 LABELS = {"nofuse": "NoFuse", "heuristicfuse": "HeuristicFuse", "scorefuse": "ScoreFuse", "ransac": "RANSAC",
-          "adafuse": "AdaFuse"}
+          "nofuse_weighted": "NoFuse + weighted DLT", "adafuse": "AdaFuse"}
+# Methods that only triangulate another method's 2D joints differently: name -> the fusion whose joints they use.
+FUSION_OF = {"ransac": "nofuse", "nofuse_weighted": "nofuse"}
+
+
+def fusion_of(name: str) -> str:
+    """The fusion method whose heatmaps and 2D joints ``name`` uses (itself for the fusion methods)."""
+    return FUSION_OF.get(name, name)
 
 
 @dataclass(frozen=True)
@@ -71,7 +81,7 @@ def run_method(
         weight_net: the trained ``WeightNet`` (required for adafuse).
         ransac_threshold_px: RANSAC inlier threshold, image pixels.
         seed: RANSAC seed.
-        fused: this batch's ``FusionOutput`` of the method's fusion if already computed (RANSAC reuses NoFuse's).
+        fused: this batch's ``FusionOutput`` of the method's fusion (``fusion_of(name)``) if already computed.
 
     Returns:
         ``MethodOutput``.
@@ -80,13 +90,15 @@ def run_method(
         raise AdafuseError(f"unknown method {name!r}; choose from {list(METHODS)}")
     if name == "adafuse" and weight_net is None:
         raise AdafuseError("method 'adafuse' needs a trained weight network (--fusion CKPT)")
-    fmethod = "nofuse" if name == "ransac" else name
+    fmethod = fusion_of(name)
     with torch.no_grad():
         out = fused if fused is not None else fuse_batch(fmethod, batch, fusion_config,
                                                           weight_net if name == "adafuse" else None)
         j2d = to_image(out.joints, batch.affine)  # (B, V, J, 2) image px
         usable = out.usable.bool()
         w = usable.to(j2d.dtype)
+        if name == "nofuse_weighted":
+            w = w * out.heatmaps.flatten(-2).amax(-1).to(j2d.dtype).clamp_min(0)
         if name == "ransac":
             tri = triangulate_ransac(batch.cameras, j2d, w, threshold_px=ransac_threshold_px, seed=seed)
         else:

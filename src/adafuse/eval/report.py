@@ -95,6 +95,10 @@ def markdown(results: dict, plots: dict[str, str] | None = None) -> str:
                          + " | " + " | ".join(f"{_fmt(x, 1, True)}%" for x in c.get("occluded", []))
                          + f" | {_fmt(med.get('all'), 2)} / {_fmt(med.get('occluded'), 2)} |")
             L.append("")
+    if "nofuse_weighted" in m:
+        L += ["NoFuse + weighted DLT (not in the paper) triangulates NoFuse's 2D joints with each view weighted by its "
+              "heatmap maximum: a fusion-free baseline stronger than the paper's NoFuse; its 2D joints (and PCKh) are "
+              "NoFuse's. The goals compare AdaFuse with the paper's NoFuse.", ""]
     if "ransac" in m:
         L += ["RANSAC changes only the triangulation; its 2D joints (and PCKh) are NoFuse's."]
         sel = s.get("ransac_selection") or {}

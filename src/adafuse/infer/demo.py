@@ -23,7 +23,7 @@ from pathlib import Path
 
 from adafuse.errors import AdafuseError
 
-METHODS = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "adafuse")
+METHODS = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
 
 
 def shipped(name: str) -> Path:
@@ -66,7 +66,7 @@ def main(args: argparse.Namespace) -> int:
     if rc:
         return rc
     split = _split_with_frames(data)
-    print(f"adafuse demo: 2/4 backbone + five fusion methods + triangulation (a scene of seed {args.seed}, "
+    print(f"adafuse demo: 2/4 backbone + the five methods of the paper and a weighted-DLT NoFuse + triangulation (a scene of seed {args.seed}, "
           "not one of the training scenes)")
     with contextlib.redirect_stdout(io.StringIO()):  # its JSON summary; the table below says the same
         rc = cli(["evaluate", "--data", str(data), "--backbone", str(backbone), "--fusion", str(weight_net),
@@ -77,11 +77,11 @@ def main(args: argparse.Namespace) -> int:
     results = json.loads((report / "results.json").read_text())
     print("adafuse demo: 3/4 results against the ground truth "
           f"({results['settings']['frames']} frames, {results['settings']['views']} views)")
-    print(f"  {'method':<14} {'MPJPE mm':>9} {'PCKh@0.5 all':>13} {'PCKh@0.5 occluded':>18}")
+    print(f"  {'method':<16} {'MPJPE mm':>9} {'PCKh@0.5 all':>13} {'PCKh@0.5 occluded':>18}")
     for name in METHODS:
         m = results["methods"].get(name)
         if m:
-            print(f"  {name:<14} {_fmt(m.get('mpjpe_mm'), 1):>9} {_fmt(m.get('pckh_all'), 3):>13} "
+            print(f"  {name:<16} {_fmt(m.get('mpjpe_mm'), 1):>9} {_fmt(m.get('pckh_all'), 3):>13} "
                   f"{_fmt(m.get('pckh_occluded'), 3):>18}")
     print("  (MPJPE: protocol 1, mean over triangulated joints; PCKh@0.5 with the paper's head length of 2.5 % of the\n"
           "   box width, about 1 px on these 256 px images, so the report also gives PCKh at 1, 2 and 4 head lengths)")

@@ -66,8 +66,8 @@ def main(args: argparse.Namespace) -> int:
     if rc:
         return rc
     split = _split_with_frames(data)
-    print(f"adafuse demo: 2/4 backbone + the five methods of the paper and a weighted-DLT NoFuse + triangulation (a scene of seed {args.seed}, "
-          "not one of the training scenes)")
+    print(f"adafuse demo: 2/4 backbone, the paper's five methods and a weighted-DLT NoFuse (a scene of seed "
+          f"{args.seed}, not one of the training scenes)")
     with contextlib.redirect_stdout(io.StringIO()):  # its JSON summary; the table below says the same
         rc = cli(["evaluate", "--data", str(data), "--backbone", str(backbone), "--fusion", str(weight_net),
                   "--out", str(report), "--split", split, "--no-sweep", *(["--quiet"] if args.quiet else [])])

@@ -3,9 +3,9 @@
 Each figure is the median over repeats of one ``Backbone.predict`` call on V views of 640 x 480 images (crop,
 network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBaseline at its shipped CPU setting
 (ResNet-18 width 32, 128 px -> 32 x 32) and at the paper's (ResNet-50, 256 px -> 64 x 64), random weights (speed
-does not depend on them), without the test-time flip, and the shipped setting with it (its default: two network
-passes, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached) through ai-edge-litert. The goal is the
-pretrained model at <= 30 ms per view on this 2-core CPU.
+does not depend on them), without the test-time flip, and the shipped setting with it (an option: the crops and
+their mirror images in one batch, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached)
+through ai-edge-litert. The goal is the pretrained model at <= 30 ms per view on this 2-core CPU.
 """
 
 from __future__ import annotations

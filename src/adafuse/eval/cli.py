@@ -85,14 +85,13 @@ def main(args: argparse.Namespace) -> int:
         # the pseudo-backbone the weight net was trained with (its heatmap size and sigma match the fusion config)
         cfg = replace(cfg, pseudo=merge_config(PseudoBackboneConfig(), info["train_config"]["pseudo"]))
     cache_dir = args.cache or ""
-    cache = cached_split(args.data, cfg.split, args.backbone, cache_folder(cache_dir, args.out, args.data, cfg.split, args.backbone, cfg.cache.flip_test),
-                         cfg.cache, cfg.pseudo, progress=progress)
+    folder = cache_folder(cache_dir, args.out, args.data, cfg.split, args.backbone, cfg.cache.flip_test)
+    cache = cached_split(args.data, cfg.split, args.backbone, folder, cfg.cache, cfg.pseudo, progress=progress)
     rigs = []
     for text in args.rig:
         name, data, ckpt = _parse_rig(text)
-        rc = cached_split(data, cfg.split, args.backbone,
-                          cache_folder(cache_dir, args.out, data, cfg.split, args.backbone, cfg.cache.flip_test), cfg.cache,
-                          cfg.pseudo, progress=progress)
+        folder = cache_folder(cache_dir, args.out, data, cfg.split, args.backbone, cfg.cache.flip_test)
+        rc = cached_split(data, cfg.split, args.backbone, folder, cfg.cache, cfg.pseudo, progress=progress)
         rigs.append((name, rc, fcfg, load_weight_net(ckpt)[0] if ckpt else None))
     results = run_evaluation(cache, fcfg, nets, cfg, rigs, sweep=not args.no_sweep, progress=progress)
     results["settings"]["fusion"] = args.fusion

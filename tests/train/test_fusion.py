@@ -23,6 +23,28 @@ def cache(tmp_path_factory):
     return load_cache(folder)
 
 
+def test_view_subsets(cache):
+    b = cache.batch([0, 1, 2])
+    gen = torch.Generator().manual_seed(0)
+    state = gen.get_state()
+    assert TF.view_subset(b, 0, gen) is b and TF.view_subset(b, 4, gen) is b
+    assert torch.equal(gen.get_state(), state)  # runs without subsets draw nothing: unchanged by the option
+    sizes = set()
+    for _ in range(40):
+        sub = TF.view_subset(b, 2, gen)
+        k = sub.heatmaps.shape[1]
+        sizes.add(k)
+        # the subset's views are original views, in their order, with their cameras and labels
+        match = [next(v for v in range(4) if torch.equal(sub.heatmaps[:, i], b.heatmaps[:, v])) for i in range(k)]
+        assert match == sorted(set(match))
+        assert torch.equal(sub.cameras.K, b.cameras.K[:, match]) and torch.equal(sub.occluded, b.occluded[:, match])
+    assert sizes == {2, 3, 4}
+    g1, g2 = torch.Generator().manual_seed(3), torch.Generator().manual_seed(3)
+    assert torch.equal(TF.view_subset(b, 2, g1).heatmaps, TF.view_subset(b, 2, g2).heatmaps)
+    with pytest.raises(ConfigError, match="min_views"):
+        TF.train_from_caches(FusionTrainConfig(min_views=1), cache, None, progress=False)
+
+
 def test_robust_loss_hand_value_and_mask():
     pred = torch.zeros(1, 1, 2, 2)
     tgt = torch.tensor([[[[3.0, -4.0], [100.0, 0.0]]]])
@@ -133,7 +155,9 @@ def test_joint_finetuning_trains_backbone_with_frozen_bn(tmp_path):
     from adafuse.models.simplebaseline import SimpleBaseline, build_network
     from adafuse.train.checkpoint import save_atomic
 
-    bcfg = BackboneConfig(model=ModelConfig(depth=18, width=8, deconv_channels=16, num_deconv=3),
+    # width 16, not 8: with 8 channels, torch 2.13's oneDNN convolution backward (weights) corrupts the heap on
+    # AVX-512/AMX CPUs with 2 threads (gdb: free() in mkldnn_convolution_backward_weights); 16 is clear of it
+    bcfg = BackboneConfig(model=ModelConfig(depth=18, width=16, deconv_channels=16, num_deconv=3),
                           input_size=(64, 64), heatmap_size=(16, 16))
     torch.manual_seed(0)
     bnet = build_network(bcfg)

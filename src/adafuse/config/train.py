@@ -60,6 +60,9 @@ class FusionTrainConfig:
     loss: str = "mse"  # "mse" (paper) or "robust" (official code)
     target_sigma: float = 2.0  # Gaussian target sigma, heatmap cells (mse loss)
     min_visible_views: int = 3
+    # 0: every training batch has all the rig's views; k >= 2: each batch a random subset of k..V of them (seeded),
+    # so that the weights are learned for other camera counts too
+    min_views: int = 0
     epochs: int = 2  # official stage 2: 2 epochs
     batch_size: int = 8
     lr: float = 1e-4

@@ -167,6 +167,8 @@ def _validate(cfg: FusionTrainConfig) -> None:
         raise ConfigError(f"mode: {cfg.mode!r} is not one of {list(MODES)}")
     if cfg.epochs < 1 or cfg.batch_size < 1:
         raise ConfigError("epochs and batch_size must be >= 1")
+    if cfg.min_views < 0 or cfg.min_views == 1:
+        raise ConfigError(f"min_views must be 0 (all views) or >= 2, got {cfg.min_views}")
 
 
 def validation_mpjpe(cache: FrameCache, fusion_config: Any, net: torch.nn.Module, frames: int, batch_size: int) -> dict:
@@ -265,6 +267,16 @@ def train_from_caches(
     return train_loop(cfg, CacheSource(train_cache, val_cache), resume, progress)
 
 
+def view_subset(batch: CachedBatch, min_views: int, gen: torch.Generator) -> CachedBatch:
+    """The batch on a random subset of ``min_views``..V of its views (all of them when ``min_views`` is 0 or >= V;
+    then ``gen`` is not drawn from, so runs without subsets are unchanged)."""
+    V = batch.heatmaps.shape[1]
+    if min_views <= 0 or min_views >= V:
+        return batch
+    k = int(torch.randint(min_views, V + 1, (1,), generator=gen))
+    return batch.views(torch.randperm(V, generator=gen)[:k].sort().values)
+
+
 def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progress: bool = True) -> dict:
     """The training loop over a frame source (``CacheSource`` or ``FinetuneSource``)."""
     _validate(cfg)
@@ -327,7 +339,7 @@ def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progre
         bar = tqdm(range(steps), desc=f"fusion epoch {epoch + 1}/{cfg.epochs}", disable=not progress, leave=False)
         for s in bar:
             idx = perm[s * cfg.batch_size : (s + 1) * cfg.batch_size]
-            loss = fusion_loss(cfg, source.batch(idx), fusion_config, net)
+            loss = fusion_loss(cfg, view_subset(source.batch(idx), cfg.min_views, gen), fusion_config, net)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if cfg.grad_clip > 0:

@@ -2,10 +2,13 @@
 # The committed command behind docs/results.{md,json}: train the weight nets on the cached heatmaps of a
 # trained backbone, then run the whole evaluation (five methods, camera sweep, ablation, generalisation).
 #
-#   scripts/results.sh [--flip-test] [BACKBONE_CKPT]   (default: the shipped src/adafuse/assets/backbone-cpu/model.pt)
+#   scripts/results.sh [--flip-test | --min-views K] [BACKBONE_CKPT]
+#                                            (default backbone: the shipped src/adafuse/assets/backbone-cpu/model.pt)
 #
 # --flip-test: the backbone's heatmaps with its test-time flip (`[cache] flip_test = true`), weight nets trained on
 # them; outputs under runs/exp-flip/ and docs/results-flip.* instead.
+# --min-views K: weight nets trained on random subsets of K..8 views per batch (`min_views = K`); outputs under
+# runs/exp-viewsK/ and docs/results-viewsK.*.
 # Needs the datasets (same seeds as scripts/reproduce.sh):
 #   adafuse generate --out runs/data/op-default --frames 2000 --seed 0 --size 256
 #   adafuse generate --out runs/data/ring4 --frames 400 --seed 1 --rig ring4
@@ -15,8 +18,12 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 PY="${PYTHON:-$ROOT/.venv/bin/python}"
-EXP=runs/exp; DOC=docs/results; FLIP=false
-if [[ "${1:-}" == "--flip-test" ]]; then EXP=runs/exp-flip; DOC=docs/results-flip; FLIP=true; shift; fi
+EXP=runs/exp; DOC=docs/results; FLIP=false; MIN_VIEWS=0
+case "${1:-}" in
+  --flip-test) EXP=runs/exp-flip; DOC=docs/results-flip; FLIP=true; shift ;;
+  --min-views) MIN_VIEWS="${2:?--min-views needs a number}"; EXP="runs/exp-views$MIN_VIEWS"
+               DOC="docs/results-views$MIN_VIEWS"; shift 2 ;;
+esac
 BACKBONE="${1:-src/adafuse/assets/backbone-cpu/model.pt}"
 export OMP_WAIT_POLICY=PASSIVE
 mkdir -p "$EXP"
@@ -24,7 +31,8 @@ printf '[cache]\nflip_test = %s\n' "$FLIP" > "$EXP/eval.toml"
 for name in full appearance geometry ring4 ring6; do
   cfg="$EXP/fusion-$name.toml"
   sed -e "s#^backbone = .*#backbone = \"$BACKBONE\"#" -e "s#^out = \"runs/exp/#out = \"$EXP/#" \
-    -e "s#^\\[cache\\]#[cache]\\nflip_test = $FLIP#" "configs/experiment/fusion-$name.toml" > "$cfg"
+    -e "s#^\\[cache\\]#[cache]\\nflip_test = $FLIP#" -e "s#^min_visible_views = \\(.*\\)#&\\nmin_views = $MIN_VIEWS#" \
+    "configs/experiment/fusion-$name.toml" > "$cfg"
   "$PY" -m adafuse.cli train fusion --config "$cfg" --resume --quiet
 done
 "$PY" -m adafuse.cli evaluate --data runs/data/op-default --backbone "$BACKBONE" \

@@ -129,6 +129,9 @@ def test_train_resume_and_load(cache, tmp_path):
     flipped = FusionTrainConfig(**{**resumed.__dict__, "cache": CacheConfig(flip_test=True), "epochs": 3})
     with pytest.raises(AdafuseError, match="flip_test"):
         TF.train_from_caches(flipped, cache, None, resume=True, progress=False)
+    subsets = FusionTrainConfig(**{**resumed.__dict__, "min_views": 2, "epochs": 3})
+    with pytest.raises(AdafuseError, match="min_views"):
+        TF.train_from_caches(subsets, cache, None, resume=True, progress=False)
 
 
 def test_cli_trains_from_an_annotation_folder(tmp_path):

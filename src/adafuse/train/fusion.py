@@ -14,8 +14,13 @@ joint lies (occluded views included):
 - ``robust`` (official code): x = |dx| + |dy| of the fused soft-argmax in heatmap pixels,
   loss = 0.8 (1 - (1 + x^2 / 768)^-5) * 1000.
 
+With ``min_views = k`` (k >= 2) each training batch keeps a random subset of k..V of the rig's views (seeded), so
+the weights are learned for other camera counts than the training rig's (docs/fusion-training.md); 0 keeps every
+view, as the paper.
+
 ``--resume`` continues from ``out/last.pt`` (a fresh start when there is none); without it an existing
-``last.pt`` is an error rather than silently overwritten.
+``last.pt`` is an error rather than silently overwritten, and a run is never resumed with another backbone, data,
+mode, loss, ``cache.flip_test`` or ``min_views``.
 
 Run folder (``out``): ``last.pt`` (resumable: weight net, optimiser, epoch, RNG) and ``epoch_NNN.pt`` written
 atomically each epoch, ``weight_net.pt`` (small: weights, config, seed, metrics) for shipping, ``log.csv`` (one row
@@ -306,10 +311,13 @@ def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progre
             if old.get(key) != getattr(cfg, key):
                 raise AdafuseError(f"--resume: {last} was trained with {key}={old.get(key)!r}, the config says "
                                    f"{getattr(cfg, key)!r}; choose another out folder")
+        # settings added later: a checkpoint without them was trained with their defaults
         old_flip = bool(old.get("cache", {}).get("flip_test", False))
-        if old_flip != cfg.cache.flip_test:
-            raise AdafuseError(f"--resume: {last} was trained with cache.flip_test={old_flip}, the config says "
-                               f"{cfg.cache.flip_test}; choose another out folder")
+        for key, was, now in (("cache.flip_test", old_flip, cfg.cache.flip_test),
+                              ("min_views", int(old.get("min_views", 0)), cfg.min_views)):
+            if was != now:
+                raise AdafuseError(f"--resume: {last} was trained with {key}={was}, the config says {now}; "
+                                   "choose another out folder")
         net.load_state_dict(ck["weight_net"])
         for name, m in source.modules.items():
             m.load_state_dict(ck["modules"][name])
@@ -388,8 +396,8 @@ def train(cfg: FusionTrainConfig, resume: bool = False, progress: bool = True) -
             continue
         # The whole validation split is cached (``evaluate`` reuses the folder when given the same cache dir);
         # only its first ``val_frames`` frames are evaluated each epoch.
-        caches[split] = cached_split(cfg.data, split, cfg.backbone, cache_folder(cfg.cache.dir, cfg.out, cfg.data,
-                                     split, cfg.backbone, cfg.cache.flip_test), cfg.cache, cfg.pseudo, progress=progress)
+        folder = cache_folder(cfg.cache.dir, cfg.out, cfg.data, split, cfg.backbone, cfg.cache.flip_test)
+        caches[split] = cached_split(cfg.data, split, cfg.backbone, folder, cfg.cache, cfg.pseudo, progress=progress)
     return train_from_caches(cfg, caches[cfg.train_split], caches.get(cfg.val_split), resume=resume,
                              progress=progress)
 

@@ -3,9 +3,9 @@
 #   generate data -> train the backbone -> train the fusion weight nets -> evaluate.
 #
 #   scripts/reproduce.sh                 # CPU-sized default: the shipped backbone's recipe (60 epochs in four
-#                                        # stages) and weight nets; estimated 2.5-3 hours on an idle 2-core
-#                                        # machine (data ~10 min, backbone ~2 min per epoch, fusion + eval
-#                                        # ~10 min), not timed end to end
+#                                        # stages) and weight nets; 2 h 15 min end to end on the 2-core
+#                                        # machine (14 Dec 2026, mostly idle): data 4.5 min, backbone 2 h 5 min
+#                                        # (60 x ~2 min), heatmap caches + five weight nets + evaluation 6 min
 #   scripts/reproduce.sh --quick         # the same pipeline, tiny: capsule bodies, few frames and steps; a
 #                                        # machinery check, its figures mean nothing (2 min 7 s on the 2-core
 #                                        # machine beside a training job, 14 Dec 2026)

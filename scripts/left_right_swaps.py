@@ -11,9 +11,9 @@ from __future__ import annotations
 import json
 import sys
 
-import torch
-
 from adafuse.eval.cache import load_cache
+from adafuse.fusion import to_image
+from adafuse.models.codec import argmax
 
 PAIRS = {"knee": (2, 5), "ankle": (3, 6), "elbow": (10, 13), "wrist": (11, 14)}  # (right, left), OCCLUSION_PERSON
 
@@ -22,11 +22,7 @@ def main(path: str, min_error_px: float = 15.0) -> dict:
     cache = load_cache(path)
     counts = {k: [0, 0] for k in PAIRS}
     for b in cache.iter_batches(100):
-        w = b.heatmaps.shape[-1]
-        i = b.heatmaps.flatten(-2).argmax(-1)
-        hm = torch.stack([(i % w).float(), (i // w).float(), torch.ones_like(i, dtype=torch.float32)], -1)
-        img = torch.linalg.solve(b.affine, hm.transpose(-1, -2)).transpose(-1, -2)
-        img = img[..., :2] / img[..., 2:]
+        img = to_image(argmax(b.heatmaps.float())[0], b.affine)
         for name, (r, l) in PAIRS.items():
             for own, opp in ((r, l), (l, r)):
                 e_own = (img[..., own, :] - b.joints_2d[..., own, :]).norm(dim=-1)

@@ -33,7 +33,7 @@ from adafuse.eval.cache import CachedBatch, load_cache
 from adafuse.eval.methods import MethodOutput, run_method
 from adafuse.fusion import fuse_methods, to_image
 from adafuse.geometry.triangulation import triangulate
-from adafuse.train.fusion import load_weight_net
+from adafuse.train.fusion import load_weight_net, target_points
 
 FLIP = torch.tensor(OCCLUSION_PERSON_FLIP)
 LEFT = [j for j in range(len(FLIP)) if FLIP[j] > j]
@@ -59,7 +59,7 @@ def exchange(batch: CachedBatch, swapped: torch.Tensor) -> CachedBatch:
 
 def cells_and_px(acc: dict, name: str, batch: CachedBatch, joints_hm: torch.Tensor) -> None:
     """Append (B, V, J) 2D errors in heatmap cells and image pixels, and the PCKh@0.5 threshold in both."""
-    truth_hm = torch.einsum("bvij,bvkj->bvki", batch.affine[..., :2, :2], batch.joints_2d) + batch.affine[..., None, :2, 2]
+    truth_hm = target_points(batch)
     cell_px = 1.0 / batch.affine[..., 0, 0]  # image px per heatmap cell (square crops, no rotation)
     err_cells = (joints_hm - truth_hm).norm(dim=-1)
     thr_px = 0.5 * M.head_length(batch.box)  # (B, V)

@@ -97,8 +97,8 @@ def run_method(
         j2d = to_image(out.joints, batch.affine)  # (B, V, J, 2) image px
         usable = out.usable.bool()
         w = usable.to(j2d.dtype)
-        if name == "nofuse_weighted":
-            w = w * out.heatmaps.flatten(-2).amax(-1).to(j2d.dtype).clamp_min(0)
+        if name == "nofuse_weighted":  # NoFuse's confidence is its heatmap maximum, found by the soft-argmax
+            w = w * out.confidence.to(j2d.dtype).clamp_min(0)
         if name == "ransac":
             tri = triangulate_ransac(batch.cameras, j2d, w, threshold_px=ransac_threshold_px, seed=seed)
         else:

@@ -87,12 +87,13 @@ def check_fusion_inputs(heatmaps: Tensor, F: Tensor, valid: Tensor | None) -> Te
         raise ShapeError(f"heatmaps must have shape (B, V, J, h, w), got {tuple(getattr(heatmaps, 'shape', ()))}")
     B, V = heatmaps.shape[:2]
     # one sum is much cheaper than isfinite on every value, and is finite unless some value is NaN or inf
-    # (or the sum overflows: then the full check below finds nothing)
-    bad = None if bool(torch.isfinite(heatmaps.detach().sum())) else ~torch.isfinite(heatmaps.detach()).flatten(3).all(-1)
-    if bad is not None and bool(bad.any()):
-        b, v, j = (int(i) for i in torch.nonzero(bad)[0])
-        raise AdafuseError(f"heatmaps contain NaN or inf (first at frame {b}, view {v}, joint {j}); "
-                           "give a missing view zero heatmaps instead")
+    # (or the sum overflows: then the full check finds nothing)
+    if not bool(torch.isfinite(heatmaps.detach().sum())):
+        bad = ~torch.isfinite(heatmaps.detach()).flatten(3).all(-1)  # (B, V, J)
+        if bool(bad.any()):
+            b, v, j = (int(i) for i in torch.nonzero(bad)[0])
+            raise AdafuseError(f"heatmaps contain NaN or inf (first at frame {b}, view {v}, joint {j}); "
+                               "give a missing view zero heatmaps instead")
     if not isinstance(F, Tensor) or tuple(F.shape) != (B, V, V, 3, 3):
         raise ShapeError(f"F must have shape (B, V, V, 3, 3) = {(B, V, V, 3, 3)}, got {tuple(getattr(F, 'shape', ()))}")
     eye = torch.eye(V, dtype=torch.bool, device=heatmaps.device)

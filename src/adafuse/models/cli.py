@@ -82,9 +82,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     else:
         from adafuse.models.simplebaseline import SimpleBaseline
 
-        flip = {"flip_test": args.flip_test}
-        backbone = (SimpleBaseline.shipped(**flip) if args.backbone == "simplebaseline"
-                    else SimpleBaseline.from_checkpoint(args.backbone, **flip))
+        backbone = (SimpleBaseline.shipped(flip_test=args.flip_test) if args.backbone == "simplebaseline"
+                    else SimpleBaseline.from_checkpoint(args.backbone, flip_test=args.flip_test))
     result = {"backbone": args.backbone, "data": args.data, "split": args.split,
               "flip_test": bool(getattr(backbone, "flip_test", False)),
               **evaluate(backbone, MultiViewDataset(args.data, args.split), args.frames, args.batch, progress=not args.json)}

@@ -1,0 +1,323 @@
+"""Grouping the 2D detections of one frame into people, across views, by multi-view geometry.
+
+Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's cycle-consistent matching and
+4D Association's per-view exclusivity):
+
+1. **Affinity.** For every pair of candidates seen by two different cameras, the symmetric epipolar distance of
+   each joint (pixels, on undistorted points: the mean of the point-to-epipolar-line distances in both images),
+   averaged over the joints confident in both, weighted by the smaller of the two confidences. Fewer than
+   ``min_joints`` shared joints gives no edge (inf).
+2. **Clustering.** Edges below ``max_px`` are taken cheapest first (Kruskal-like agglomeration). Two groups merge
+   only if they share no camera (at most one candidate per view per person) and the mean affinity of *all* their
+   cross pairs is below ``max_px`` (cycle consistency: every pair of views must agree, not just the edge taken).
+3. **Triangulation check.** Each group of >= 2 views is triangulated (weighted DLT); while a group has >= 3 views
+   and its worst view's median reprojection error exceeds ``reject_px``, that view is dropped and the group
+   re-triangulated. Groups whose 2-view fit is still worse than ``reject_px`` are dissolved.
+4. **Re-attachment.** A candidate left alone is given, one view at a time by optimal assignment, to the group
+   not yet seen in its view whose 3D joints project onto it within ``reject_px``.
+
+Nothing assumes that every camera sees every person, nor the number of people. A person seen by one camera only
+cannot be placed in 3D and is not returned.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import torch
+from scipy.optimize import linear_sum_assignment
+
+from adafuse.errors import AdafuseError, ShapeError
+from adafuse.geometry.camera import Cameras
+from adafuse.geometry.epipolar import fundamental_matrices
+from adafuse.geometry.triangulation import triangulate
+
+
+@dataclass(frozen=True)
+class Person:
+    """One person of one frame.
+
+    Attributes:
+        indices: (V,) int64 candidate index in each view, -1 where not seen.
+        score: ``n_views + (1 - mean reprojection error / reject_px)``: views first, then fit (higher is better).
+        joints: (K, 3) triangulated joints, world metres (NaN where fewer than two views had the joint).
+        reprojection_error: (V,) median pixel error of each used view (NaN where not seen).
+    """
+
+    indices: np.ndarray
+    score: float
+    joints: np.ndarray
+    reprojection_error: np.ndarray
+
+    @property
+    def n_views(self) -> int:
+        return int((self.indices >= 0).sum())
+
+
+class Associator:
+    """The association of one camera rig, with its geometry computed once (use one per trial, call per frame).
+
+    Args:
+        cams: cameras (V,) of the full images (V >= 2).
+        min_confidence: keypoints at or below it are ignored.
+        max_px: largest mean symmetric epipolar distance (pixels) of two views of one person; None: 3 % of the
+            mean image width (e.g. 30 px at 1000 px wide).
+        reject_px: largest median reprojection error (pixels) of a view of a person after triangulation; None:
+            twice ``max_px``.
+        min_joints: two candidates must share at least this many confident joints to be compared.
+        min_views: people seen by fewer views are not returned (2 is the least that gives 3D).
+    """
+
+    def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
+                 reject_px: float | None = None, min_joints: int = 3, min_views: int = 2):
+        if cams.K.dim() != 3:
+            raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
+        if cams.shape[0] < 2:
+            raise AdafuseError(f"association needs at least 2 cameras, got {cams.shape[0]}")
+        self.max_px = 0.03 * float(cams.size[:, 0].mean()) if max_px is None else float(max_px)
+        self.reject_px = 2.0 * self.max_px if reject_px is None else float(reject_px)
+        if self.max_px <= 0 or self.reject_px <= 0 or min_views < 2 or min_joints < 1:
+            raise AdafuseError(f"need max_px > 0, reject_px > 0, min_views >= 2, min_joints >= 1; got "
+                               f"{self.max_px}, {self.reject_px}, {min_views}, {min_joints}")
+        self.min_confidence, self.min_joints, self.min_views = float(min_confidence), int(min_joints), int(min_views)
+        self.cams = cams.to(dtype=torch.float64)
+        # points are undistorted once per frame; triangulation then uses the same cameras without distortion
+        self.linear = self.cams.without_distortion()
+        F, valid = fundamental_matrices(self.cams)
+        self.F, self.F_valid = F.numpy(), valid.numpy()
+        self.V = cams.shape[0]
+        self.K, self.dist = self.cams.K.numpy(), self.cams.dist.numpy()
+        self.distorted = (self.dist != 0).any(-1)
+
+    # ---- inputs ---------------------------------------------------------------------------------------------
+    def _check(self, candidates: Sequence[np.ndarray]) -> int:
+        """Validate the candidates; returns K (the joint count, 0 when nobody is detected)."""
+        if len(candidates) != self.V:
+            raise ShapeError(f"candidates has {len(candidates)} views, cams has {self.V}")
+        ks = set()
+        for v, c in enumerate(candidates):
+            c = np.asarray(c)
+            if c.ndim != 3 or c.shape[-1] != 3:
+                raise ShapeError(f"candidates[{v}] must have shape (P, K, 3), got {c.shape}")
+            if c.shape[0]:
+                ks.add(c.shape[1])
+        if len(ks) > 1:
+            raise ShapeError(f"candidates have different joint counts {sorted(ks)}")
+        return ks.pop() if ks else 0
+
+    def _nodes(self, candidates: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """All candidates stacked: undistorted points (N, K, 2) (NaN where not confident), conf (N, K) (0 there),
+        view (N,)."""
+        arr = [np.asarray(c, np.float64) for c in candidates if len(c)]
+        allc = np.concatenate(arr)
+        view = np.concatenate([np.full(len(c), v) for v, c in enumerate(candidates)]).astype(np.int64)
+        conf = np.nan_to_num(allc[..., 2], nan=0.0)
+        ok = (conf > self.min_confidence) & np.isfinite(allc[..., :2]).all(-1)
+        pts = np.where(ok[..., None], allc[..., :2], np.nan)
+        return self._undistort(pts, view), np.where(ok, conf, 0.0), view
+
+    def _undistort(self, pts: np.ndarray, view: np.ndarray) -> np.ndarray:
+        """(N, K, 2) distorted pixels of nodes in views ``view`` -> undistorted pixels (same K)."""
+        import cv2
+
+        out = pts.copy()
+        for v in np.unique(view):  # OpenCV's iterative undistortion: ~100x faster than the torch Newton solver
+            if not self.distorted[v]:
+                continue
+            m = view == v
+            p = pts[m].reshape(-1, 1, 2)
+            und = cv2.undistortPoints(np.nan_to_num(p), self.K[v], self.dist[v], None, None, self.K[v],
+                                          (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-6))
+            out[m] = np.where(np.isfinite(p), und, np.nan).reshape(-1, pts.shape[1], 2)
+        return out
+
+    # ---- steps ----------------------------------------------------------------------------------------------
+    def cost(self, pts: np.ndarray, conf: np.ndarray, view: np.ndarray) -> np.ndarray:
+        """(N, N) confidence-weighted mean symmetric epipolar distance (pixels) of undistorted nodes; inf on the
+        diagonal, within a view, for degenerate camera pairs and for fewer than ``min_joints`` shared joints."""
+        x = np.concatenate([pts, np.ones_like(pts[..., :1])], -1)  # (N, K, 3) homogeneous
+        # epipolar line in every view v of every node m: F[v, view[m]] x_m (V x N lines, not N x N)
+        lines = np.einsum("vmab,mkb->vmka", self.F[:, view], x)  # (V, N, K, 3)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lines = lines / np.linalg.norm(lines[..., :2], axis=-1, keepdims=True)
+            ln = lines[view]  # (N, N, K, 3): line of node m in node n's image
+            d_n = np.abs((ln * x[:, None]).sum(-1))  # distance of x_n to the line of x_m
+        d = 0.5 * (d_n + d_n.transpose(1, 0, 2))  # symmetric: both images
+        w = np.minimum(conf[:, None], conf[None, :])
+        use = (w > 0) & np.isfinite(d)
+        w = np.where(use, w, 0.0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cost = (w * np.where(use, d, 0.0)).sum(-1) / w.sum(-1)
+        ok = (use.sum(-1) >= self.min_joints) & self.F_valid[view[:, None], view[None, :]]
+        return np.where(ok, cost, np.inf)
+
+    def _fit(self, pts, conf, view, groups: list[list[int]]):
+        """Triangulate every group at once: joints (G, K, 3), per-view median error (G, V) (NaN where unused)."""
+        G, K = len(groups), pts.shape[1]
+        P = np.full((G, self.V, K, 2), np.nan)
+        W = np.zeros((G, self.V, K))
+        for g, mem in enumerate(groups):
+            P[g, view[mem]] = pts[mem]
+            W[g, view[mem]] = conf[mem]
+        tri = triangulate(self.linear, torch.from_numpy(P), torch.from_numpy(W))
+        used = (W > 0) & tri.valid.numpy()[:, None, :]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # views without a usable joint: NaN
+            med = np.nanmedian(np.where(used, tri.reprojection_error.numpy(), np.nan), axis=-1)
+        return tri.points.numpy(), med
+
+    def _prune(self, pts, conf, view, groups):
+        """Drop each group's worst view while it exceeds ``reject_px`` (groups of >= 3 views); a pair that does not
+        fit is dissolved (its candidates go back to the pool)."""
+        X, med = np.zeros((0, pts.shape[1], 3)), np.zeros((0, self.V))
+        for _ in range(self.V):
+            if not groups:
+                break
+            X, med = self._fit(pts, conf, view, groups)
+            out = []
+            for g, mem in enumerate(groups):
+                errs = np.nan_to_num(med[g, view[mem]], nan=np.inf)
+                worst = int(np.argmax(errs))
+                if errs[worst] <= self.reject_px:
+                    out.append(mem)
+                elif len(mem) >= 3:
+                    out.append(mem[:worst] + mem[worst + 1:])
+            if len(out) == len(groups) and all(len(a) == len(b) for a, b in zip(out, groups)):
+                return groups, X, med
+            groups = out
+        if groups:
+            X, med = self._fit(pts, conf, view, groups)
+        return groups, X, med
+
+    def _reattach(self, pts, conf, view, groups, X) -> tuple[list[list[int]], bool]:
+        """Give free candidates to groups not seen in their view whose projection fits (one assignment per view)."""
+        taken = {n for mem in groups for n in mem}
+        free = np.array([n for n in range(len(view)) if n not in taken], np.int64)
+        if not len(free) or not groups:
+            return groups, False
+        proj = self.linear.project(torch.from_numpy(X)[:, None]).numpy()  # (G, V, K, 2) undistorted pixels
+        changed = False
+        groups = [list(m) for m in groups]
+        for v in np.unique(view[free]):
+            fv = free[view[free] == v]
+            gv = [g for g, mem in enumerate(groups) if v not in view[mem]]
+            if not gv:
+                continue
+            d = np.linalg.norm(proj[gv, v][:, None] - pts[fv][None], axis=-1)  # (g, f, K)
+            w = np.where(np.isfinite(d), conf[fv][None], 0.0)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                c = (w * np.nan_to_num(d)).sum(-1) / w.sum(-1)
+            c = np.where((w > 0).sum(-1) >= self.min_joints, c, np.inf)
+            rows, cols = linear_sum_assignment(np.where(np.isfinite(c), c, 1e12))
+            for r, k in zip(rows, cols):
+                if c[r, k] < self.reject_px:
+                    groups[gv[r]].append(int(fv[k]))
+                    changed = True
+        return groups, changed
+
+    # ---- the frame ------------------------------------------------------------------------------------------
+    def __call__(self, candidates: Sequence[np.ndarray]) -> list[Person]:
+        """Group the candidates of one frame into people.
+
+        Args:
+            candidates: V arrays (P_v, K, 3) of (x, y, confidence) in image pixels with distortion (P_v may be 0).
+
+        Returns:
+            People, best score first (see ``Person``); empty when nobody is seen by two cameras.
+        """
+        K = self._check(candidates)
+        if K == 0:
+            return []
+        pts, conf, view = self._nodes(candidates)
+        cost = self.cost(pts, conf, view)
+        groups = [g for g in cluster(cost, view, self.max_px) if len(g) >= 2]
+        groups, X, med = self._prune(pts, conf, view, groups)
+        groups, changed = self._reattach(pts, conf, view, groups, X)
+        if changed:
+            groups, X, med = self._prune(pts, conf, view, groups)
+        offsets = np.concatenate([[0], np.cumsum([len(c) for c in candidates])])
+        people = []
+        for g, mem in enumerate(groups):
+            if len(mem) < self.min_views:
+                continue
+            idx = np.full(self.V, -1, np.int64)
+            idx[view[mem]] = np.asarray(mem) - offsets[view[mem]]
+            err = np.full(self.V, np.nan)
+            err[view[mem]] = med[g, view[mem]]
+            fit = 1.0 - min(float(np.nanmean(err)), self.reject_px) / self.reject_px
+            people.append(Person(idx, float(len(mem) + fit), X[g], err))
+        people.sort(key=lambda p: -p.score)
+        return people
+
+
+def cluster(cost: np.ndarray, view: np.ndarray, max_px: float) -> list[list[int]]:
+    """Agglomerate nodes along edges below ``max_px``, cheapest first.
+
+    Two groups merge only if they share no view (one candidate per view per person) and the mean cost over every
+    cross pair that can be measured stays below ``max_px`` (every pair of views must agree, not just the edge).
+
+    Args:
+        cost: (N, N) symmetric pairwise costs (inf = no edge).
+        view: (N,) view of each node.
+
+    Returns:
+        Groups (lists of node indices), singletons included.
+    """
+    N = len(view)
+    group = list(range(N))
+    members: dict[int, list[int]] = {i: [i] for i in range(N)}
+    iu, ju = np.triu_indices(N, 1)
+    c = cost[iu, ju]
+    keep = c < max_px
+    order = np.argsort(c[keep], kind="stable")
+    for a, b in zip(iu[keep][order], ju[keep][order]):
+        ga, gb = group[a], group[b]
+        if ga == gb:
+            continue
+        ma, mb = members[ga], members[gb]
+        if set(view[ma].tolist()) & set(view[mb].tolist()):
+            continue
+        cross = cost[np.ix_(ma, mb)]
+        finite = np.isfinite(cross)
+        if cross[finite].mean() >= max_px:  # (a, b) itself is finite
+            continue
+        members[ga] = ma + mb
+        for m in mb:
+            group[m] = ga
+        del members[gb]
+    return list(members.values())
+
+
+def associate(candidates: Sequence[np.ndarray], cams: Cameras, **options) -> list[Person]:
+    """Group the candidates of one frame into people: ``Associator(cams, **options)(candidates)``.
+
+    Args:
+        candidates: V arrays (P_v, K, 3) of (x, y, confidence), image pixels with distortion (P_v may be 0).
+        cams: cameras (V,).
+        options: ``Associator``'s thresholds.
+
+    Returns:
+        People, best score first. For many frames of one rig, build one ``Associator`` and call it per frame.
+    """
+    return Associator(cams, **options)(candidates)
+
+
+def affinity_matrix(candidates: Sequence[np.ndarray], cams: Cameras, **options) -> tuple[np.ndarray, np.ndarray]:
+    """Pairwise geometric distance between all candidates of one frame.
+
+    Args:
+        candidates: V arrays (P_v, K, 3); cams: cameras (V,); options: ``Associator``'s.
+
+    Returns:
+        cost: (N, N) confidence-weighted mean symmetric epipolar distance in pixels (N = sum of P_v, candidates in
+        view order); inf on the diagonal, within a view, for degenerate pairs and too few shared joints.
+        view: (N,) the view of each candidate.
+    """
+    a = Associator(cams, **options)
+    if a._check(candidates) == 0:
+        return np.zeros((0, 0)), np.zeros(0, np.int64)
+    pts, conf, view = a._nodes(candidates)
+    return a.cost(pts, conf, view), view

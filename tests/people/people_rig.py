@@ -51,8 +51,12 @@ def place_people(P: int, rng: np.random.Generator, spread: float = 1.6, min_gap:
 
 
 def detections(cams: Cameras, people: np.ndarray, rng: np.random.Generator, noise_px: float = 2.0,
-               p_missing_view: float = 0.0, p_missing_joint: float = 0.05, n_false: int = 0):
+               p_missing_view: float = 0.0, p_missing_joint: float = 0.05, n_false: int = 0,
+               blob: bool = False):
     """Project people (P, J, 3) into every view as candidates, shuffled per view.
+
+    ``n_false`` false detections per view: a ghost (a passer-by close to this camera, seen by no other) or,
+    with ``blob``, keypoints scattered at random around a random centre.
 
     Returns:
         candidates: V arrays (P_v, J, 3); truth: (V, P) candidate index of each person in each view (-1: absent).
@@ -72,10 +76,8 @@ def detections(cams: Cameras, people: np.ndarray, rng: np.random.Generator, nois
             xy = px[v, p] + rng.normal(0, noise_px, (J, 2))
             rows.append(np.concatenate([np.where(conf[:, None] > 0, xy, 0.0), conf[:, None]], -1))
             who.append(p)
-        for _ in range(n_false):  # a false detection: a random person-sized blob somewhere in the image
-            centre = rng.uniform([100, 100], [W - 100, H - 100])
-            xy = centre + rng.normal(0, 60, (J, 2))
-            rows.append(np.concatenate([xy, rng.uniform(0.4, 1.0, (J, 1))], -1))
+        for _ in range(n_false):
+            rows.append(_false_detection(cams[v], J, rng, blob))
             who.append(-1)
         order = rng.permutation(len(rows))
         cands.append(np.stack([rows[i] for i in order]) if rows else np.zeros((0, J, 3)))
@@ -83,3 +85,20 @@ def detections(cams: Cameras, people: np.ndarray, rng: np.random.Generator, nois
             if who[i] >= 0:
                 truth[v, who[i]] = k
     return cands, truth
+
+
+def _false_detection(cam: Cameras, J: int, rng: np.random.Generator, blob: bool) -> np.ndarray:
+    W, H = cam.size.tolist()
+    if blob:
+        xy = rng.uniform([100, 100], [W - 100, H - 100]) + rng.normal(0, 60, (J, 2))
+    else:
+        while True:  # a passer-by close to this camera (1-2 m away), seen by no other
+            X = place_people(1, rng, spread=0.01)[0]
+            C = cam.centers().numpy()
+            ahead = cam.R[2].numpy()
+            X = X - X[0] + C + ahead * rng.uniform(1.0, 2.0) + rng.normal(0, 0.3, 3) * [1, 1, 0]
+            X[:, 2] += rng.uniform(0, 0.3) - X[:, 2].min()
+            xy = cam.project(torch.from_numpy(X)).numpy()
+            if np.isfinite(xy).all() and (xy > 0).all() and (xy[:, 0] < W).all() and (xy[:, 1] < H).all():
+                break
+    return np.concatenate([xy, rng.uniform(0.4, 1.0, (J, 1))], -1)

@@ -42,12 +42,28 @@ def test_random_people_and_rigs_are_grouped_exactly(P, V, seed):
 
 @settings(max_examples=15, deadline=None)
 @given(seed=st.integers(0, 10_000))
-def test_missing_views_and_false_detections(seed):
+def test_missing_views(seed):
     rng = np.random.default_rng(seed)
     cams = ring_cameras(6, seed=seed)
     people = place_people(4, rng)
-    cands, truth = detections(cams, people, rng, p_missing_view=0.3, n_false=2)
+    cands, truth = detections(cams, people, rng, p_missing_view=0.3)
     assert _found(associate(cands, cams)) == _truth_people(truth)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), blob=st.booleans())
+def test_false_detections_never_take_a_true_persons_place(seed, blob):
+    # A false detection (a ghost person seen by one camera, or scattered keypoints) can agree by chance with
+    # another one along the epipolar lines of two views: two views alone cannot reject such a pair. It must never
+    # break up or replace a true person, and only pairs of false detections may form extra people.
+    rng = np.random.default_rng(seed)
+    cams = ring_cameras(6, seed=seed)
+    cands, truth = detections(cams, place_people(4, rng), rng, p_missing_view=0.1, n_false=2, blob=blob)
+    found = set(_found(associate(cands, cams)))
+    true = set(_truth_people(truth))
+    assert true <= found  # so no true candidate is in an extra group (a candidate is in one group at most)
+    for extra in found - true:
+        assert (np.asarray(extra) >= 0).sum() <= 3
 
 
 def test_triangulated_joints_are_near_the_truth():
@@ -129,3 +145,4 @@ def test_bad_input_is_rejected():
         Associator(cams[:1])
     with pytest.raises(AdafuseError, match="max_px"):
         Associator(cams, max_px=-1)
+

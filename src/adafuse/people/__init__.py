@@ -14,7 +14,7 @@ Modules: ``association`` (per frame, views -> people), ``tracking`` (frames -> s
 """
 
 from adafuse.people.association import Associator, Person, affinity_matrix, associate
-# from adafuse.people.select import SubjectChoice, select_subject
-# from adafuse.people.tracking import Tracks, track
+from adafuse.people.select import SubjectChoice, select_subject
+from adafuse.people.tracking import Tracks, root_positions, track
 
-__all__ = ["Associator", "Person", "SubjectChoice", "Tracks", "affinity_matrix", "associate", "select_subject", "track"]
+__all__ = ["Associator", "Person", "SubjectChoice", "Tracks", "affinity_matrix", "associate", "root_positions", "select_subject", "track"]

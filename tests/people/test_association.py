@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.people.association import Associator, affinity_matrix, associate, cluster
 
-from people_rig import detections, place_people, ring_cameras
+from adafuse.people.synthetic import detections, place_people, ring_cameras
 
 
 def _truth_people(truth: np.ndarray, min_views: int = 2) -> list[tuple[int, ...]]:
@@ -146,3 +146,19 @@ def test_bad_input_is_rejected():
     with pytest.raises(AdafuseError, match="max_px"):
         Associator(cams, max_px=-1)
 
+
+
+def test_ghosts_that_agree_by_chance_but_have_no_persons_size_are_dropped():
+    # one ghost right in front of every camera on its optical axis: cameras looking at one point see them on rays
+    # through it, so they triangulate near it, as one person about three times too large
+    cams = ring_cameras(6, radius=4.5, seed=0, distortion=False)
+    C, ahead = cams.centers().numpy(), cams.R[:, 2].numpy()
+    cands = []
+    for v in range(6):
+        X = place_people(1, np.random.default_rng(v), spread=0.01)[0]
+        X = X - X[0] + C[v] + 1.5 * ahead[v]
+        xy = cams[v].project(torch.from_numpy(X)).numpy()
+        cands.append(np.concatenate([xy, np.ones((15, 1))], -1)[None])
+    loose = Associator(cams, reject_px=500, max_spread_m=None)(cands)
+    assert loose and max(p.n_views for p in loose) >= 3  # without the size check they form a person
+    assert Associator(cams, reject_px=500)(cands) == []

@@ -11,10 +11,12 @@ Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's 
    only if they share no camera (at most one candidate per view per person) and the mean affinity of *all* their
    cross pairs is below ``max_px`` (cycle consistency: every pair of views must agree, not just the edge taken).
 3. **Triangulation check.** Each group of >= 2 views is triangulated (weighted DLT); while a group has >= 3 views
-   and its worst view's median reprojection error exceeds ``reject_px``, that view is dropped and the group
-   re-triangulated. Groups whose 2-view fit is still worse than ``reject_px`` are dissolved.
-4. **Re-attachment.** A candidate left alone is given, one view at a time by optimal assignment, to the group
-   not yet seen in its view whose 3D joints project onto it within ``reject_px``.
+   and the view that the other views explain worst (its median held-out reprojection error) is further than
+   ``reject_px``, that view is dropped. Pairs whose fit is worse than ``reject_px``, and groups whose 3D joints are
+   not of a person's size (``max_spread_m``), are dissolved.
+4. **Re-attachment and re-joining.** A candidate left alone is given, one view at a time by optimal assignment, to the group
+   not yet seen in its view whose 3D joints project onto it within ``max_px`` (mean over its joints); two groups
+   with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again.
 
 Nothing assumes that every camera sees every person, nor the number of people. A person seen by one camera only
 cannot be placed in 3D and is not returned.
@@ -22,7 +24,6 @@ cannot be placed in 3D and is not returned.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -69,10 +70,14 @@ class Associator:
             twice ``max_px``.
         min_joints: two candidates must share at least this many confident joints to be compared.
         min_views: people seen by fewer views are not returned (2 is the least that gives 3D).
+        max_spread_m: a group whose triangulated joints lie further than this (median distance, metres) from
+            their median point is not a person (an adult's is about 0.33 m, 0.45 m for 2 m tall): false detections that agree by chance,
+            e.g. passers-by close to cameras that look at the same point, triangulate as a giant. None: no check.
     """
 
     def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
-                 reject_px: float | None = None, min_joints: int = 3, min_views: int = 2):
+                 reject_px: float | None = None, min_joints: int = 3, min_views: int = 2,
+                 max_spread_m: float | None = 0.6):
         if cams.K.dim() != 3:
             raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
         if cams.shape[0] < 2:
@@ -83,6 +88,7 @@ class Associator:
             raise AdafuseError(f"need max_px > 0, reject_px > 0, min_views >= 2, min_joints >= 1; got "
                                f"{self.max_px}, {self.reject_px}, {min_views}, {min_joints}")
         self.min_confidence, self.min_joints, self.min_views = float(min_confidence), int(min_joints), int(min_views)
+        self.max_spread_m = None if max_spread_m is None else float(max_spread_m)
         self.cams = cams.to(dtype=torch.float64)
         # points are undistorted once per frame; triangulation then uses the same cameras without distortion
         self.linear = self.cams.without_distortion()
@@ -154,43 +160,84 @@ class Associator:
         ok = (use.sum(-1) >= self.min_joints) & self.F_valid[view[:, None], view[None, :]]
         return np.where(ok, cost, np.inf)
 
-    def _fit(self, pts, conf, view, groups: list[list[int]]):
-        """Triangulate every group at once: joints (G, K, 3), per-view median error (G, V) (NaN where unused)."""
+    def _fit(self, pts, conf, view, groups: list[list[int]], held: list[int | None] | None = None):
+        """Triangulate every group at once: joints (G, K, 3), per-view median error (G, V) (NaN where unseen).
+
+        ``held[g]``, a member of group g, is left out of its fit (weight 0) and its error is the held-out one: how
+        far the other views' 3D joints project from its points.
+        """
         G, K = len(groups), pts.shape[1]
         P = np.full((G, self.V, K, 2), np.nan)
         W = np.zeros((G, self.V, K))
         for g, mem in enumerate(groups):
             P[g, view[mem]] = pts[mem]
             W[g, view[mem]] = conf[mem]
+            if held is not None and held[g] is not None:
+                W[g, view[held[g]]] = 0.0
         tri = triangulate(self.linear, torch.from_numpy(P), torch.from_numpy(W))
-        used = (W > 0) & tri.valid.numpy()[:, None, :]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # views without a usable joint: NaN
-            med = np.nanmedian(np.where(used, tri.reprojection_error.numpy(), np.nan), axis=-1)
-        return tri.points.numpy(), med
+        seen = np.isfinite(P).all(-1) & tri.valid.numpy()[:, None, :]  # points are finite where confident
+        return tri.points.numpy(), nan_median(np.where(seen, tri.reprojection_error.numpy(), np.nan))
 
     def _prune(self, pts, conf, view, groups):
-        """Drop each group's worst view while it exceeds ``reject_px`` (groups of >= 3 views); a pair that does not
-        fit is dissolved (its candidates go back to the pool)."""
-        X, med = np.zeros((0, pts.shape[1], 3)), np.zeros((0, self.V))
+        """Drop the view of each group (of >= 3 views) that the others explain worst, while its held-out error
+        exceeds ``reject_px``; a pair whose fit is worse than ``reject_px`` is dissolved (its candidates go back to
+        the pool).
+
+        Each round triangulates the groups and every group with one view held out, in one call; the fit without
+        the dropped view is then at hand (usually one round for the whole frame). The held-out error is what makes
+        a wrong view stand out: inside the fit it pulls the 3D joints towards itself and hides part of its error.
+        """
+        kept: list[tuple[list[int], np.ndarray, np.ndarray]] = []
+        todo = [list(m) for m in groups]
         for _ in range(self.V):
-            if not groups:
+            if not todo:
                 break
-            X, med = self._fit(pts, conf, view, groups)
-            out = []
-            for g, mem in enumerate(groups):
-                errs = np.nan_to_num(med[g, view[mem]], nan=np.inf)
-                worst = int(np.argmax(errs))
-                if errs[worst] <= self.reject_px:
-                    out.append(mem)
-                elif len(mem) >= 3:
-                    out.append(mem[:worst] + mem[worst + 1:])
-            if len(out) == len(groups) and all(len(a) == len(b) for a, b in zip(out, groups)):
-                return groups, X, med
-            groups = out
-        if groups:
-            X, med = self._fit(pts, conf, view, groups)
-        return groups, X, med
+            variants: list[list[int]] = []
+            held: list[int | None] = []
+            for mem in todo:
+                variants.append(mem)
+                held.append(None)
+                if len(mem) >= 3:
+                    variants += [mem] * len(mem)
+                    held += mem
+            X, med = self._fit(pts, conf, view, variants, held)
+            plausible = self._plausible(X)
+            nxt, pos = [], 0
+            for mem in todo:
+                if len(mem) >= 3:
+                    out = np.array([med[pos + 1 + k, view[n]] for k, n in enumerate(mem)])
+                    out = np.nan_to_num(out, nan=np.inf)
+                    worst = int(np.argmax(out))
+                    if out[worst] <= self.reject_px:
+                        if plausible[pos]:
+                            kept.append((mem, X[pos], med[pos]))
+                    else:
+                        k = pos + 1 + worst
+                        sub = mem[:worst] + mem[worst + 1:]
+                        if len(sub) >= 3:
+                            nxt.append(sub)
+                        elif np.nan_to_num(med[k, view[sub]], nan=np.inf).max() <= self.reject_px and plausible[k]:
+                            err = med[k].copy()
+                            err[view[mem[worst]]] = np.nan
+                            kept.append((sub, X[k], err))
+                    pos += 1 + len(mem)
+                else:
+                    if np.nan_to_num(med[pos, view[mem]], nan=np.inf).max() <= self.reject_px and plausible[pos]:
+                        kept.append((mem, X[pos], med[pos]))
+                    pos += 1
+            todo = nxt
+        if not kept:
+            return [], np.zeros((0, pts.shape[1], 3)), np.zeros((0, self.V))
+        return [k[0] for k in kept], np.stack([k[1] for k in kept]), np.stack([k[2] for k in kept])
+
+    def _plausible(self, X: np.ndarray) -> np.ndarray:
+        """(G,) bool: the triangulated joints X (G, K, 3) have a person's size (``max_spread_m``)."""
+        if self.max_spread_m is None or not len(X):
+            return np.ones(len(X), bool)
+        fin = np.isfinite(X).all(-1, keepdims=True)
+        centre = nan_median(np.where(fin, X, np.nan).transpose(0, 2, 1))  # (G, 3)
+        spread = nan_median(np.linalg.norm(X - centre[:, None], axis=-1))  # (G,)
+        return ~(spread > self.max_spread_m)
 
     def _reattach(self, pts, conf, view, groups, X) -> tuple[list[list[int]], bool]:
         """Give free candidates to groups not seen in their view whose projection fits (one assignment per view)."""
@@ -213,7 +260,7 @@ class Associator:
             c = np.where((w > 0).sum(-1) >= self.min_joints, c, np.inf)
             rows, cols = linear_sum_assignment(np.where(np.isfinite(c), c, 1e12))
             for r, k in zip(rows, cols):
-                if c[r, k] < self.reject_px:
+                if c[r, k] < self.max_px:
                     groups[gv[r]].append(int(fv[k]))
                     changed = True
         return groups, changed
@@ -236,7 +283,8 @@ class Associator:
         groups = [g for g in cluster(cost, view, self.max_px) if len(g) >= 2]
         groups, X, med = self._prune(pts, conf, view, groups)
         groups, changed = self._reattach(pts, conf, view, groups, X)
-        if changed:
+        groups, merged = merge_groups(groups, cost, view, self.max_px)
+        if changed or merged:
             groups, X, med = self._prune(pts, conf, view, groups)
         offsets = np.concatenate([[0], np.cumsum([len(c) for c in candidates])])
         people = []
@@ -258,6 +306,7 @@ def cluster(cost: np.ndarray, view: np.ndarray, max_px: float) -> list[list[int]
 
     Two groups merge only if they share no view (one candidate per view per person) and the mean cost over every
     cross pair that can be measured stays below ``max_px`` (every pair of views must agree, not just the edge).
+    Group-to-group sums and counts of the finite costs are kept up to date, so each test is O(1).
 
     Args:
         cost: (N, N) symmetric pairwise costs (inf = no edge).
@@ -267,28 +316,76 @@ def cluster(cost: np.ndarray, view: np.ndarray, max_px: float) -> list[list[int]
         Groups (lists of node indices), singletons included.
     """
     N = len(view)
-    group = list(range(N))
-    members: dict[int, list[int]] = {i: [i] for i in range(N)}
+    finite = np.isfinite(cost)
+    S = np.where(finite, cost, 0.0)
+    C = finite.astype(np.float64)
+    views = np.zeros((N, int(view.max()) + 1 if N else 0), bool)
+    views[np.arange(N), view] = True
+    label = np.arange(N)
     iu, ju = np.triu_indices(N, 1)
     c = cost[iu, ju]
     keep = c < max_px
     order = np.argsort(c[keep], kind="stable")
-    for a, b in zip(iu[keep][order], ju[keep][order]):
-        ga, gb = group[a], group[b]
-        if ga == gb:
+    for a, b in zip(iu[keep][order].tolist(), ju[keep][order].tolist()):
+        ga, gb = label[a], label[b]
+        if ga == gb or (views[ga] & views[gb]).any():
             continue
-        ma, mb = members[ga], members[gb]
-        if set(view[ma].tolist()) & set(view[mb].tolist()):
+        if S[ga, gb] >= max_px * C[ga, gb]:  # (a, b) itself is finite, so C > 0
             continue
-        cross = cost[np.ix_(ma, mb)]
-        finite = np.isfinite(cross)
-        if cross[finite].mean() >= max_px:  # (a, b) itself is finite
-            continue
-        members[ga] = ma + mb
-        for m in mb:
-            group[m] = ga
-        del members[gb]
-    return list(members.values())
+        S[ga] += S[gb]
+        S[:, ga] += S[:, gb]
+        C[ga] += C[gb]
+        C[:, ga] += C[:, gb]
+        views[ga] |= views[gb]
+        label[label == gb] = ga
+    return [np.flatnonzero(label == g).tolist() for g in np.unique(label)]
+
+
+def merge_groups(groups: list[list[int]], cost: np.ndarray, view: np.ndarray, max_px: float
+                 ) -> tuple[list[list[int]], bool]:
+    """Join groups seen by disjoint views whose cross pairs agree (mean finite cost below ``max_px``), best first.
+
+    A person whose candidates in some views were first grouped with someone else's (people on the same epipolar
+    lines in those views) comes out of the triangulation check in two parts; this puts them back together.
+
+    Returns:
+        the groups and whether any were joined.
+    """
+    groups = [list(g) for g in groups]
+    merged = False
+    while len(groups) > 1:
+        best, pair = max_px, None
+        for i in range(len(groups)):
+            vi = set(view[groups[i]].tolist())
+            for j in range(i + 1, len(groups)):
+                if vi & set(view[groups[j]].tolist()):
+                    continue
+                cross = cost[np.ix_(groups[i], groups[j])]
+                fin = np.isfinite(cross)
+                if fin.any() and cross[fin].mean() < best:
+                    best, pair = float(cross[fin].mean()), (i, j)
+        if pair is None:
+            break
+        i, j = pair
+        groups[i] = groups[i] + groups.pop(j)
+        merged = True
+    return groups, merged
+
+
+def nan_median(x: np.ndarray) -> np.ndarray:
+    """Median over the last axis ignoring NaN (NaN where all are NaN), without ``np.nanmedian``'s overhead.
+
+    Args:
+        x: (..., N) array.
+
+    Returns:
+        (...) medians.
+    """
+    s = np.sort(x, axis=-1)  # NaN last
+    n = np.isfinite(s).sum(-1)
+    lo = np.take_along_axis(s, np.maximum((n - 1) // 2, 0)[..., None], -1)[..., 0]
+    hi = np.take_along_axis(s, np.maximum(n // 2, 0).clip(max=x.shape[-1] - 1)[..., None], -1)[..., 0]
+    return np.where(n > 0, 0.5 * (lo + hi), np.nan)
 
 
 def associate(candidates: Sequence[np.ndarray], cams: Cameras, **options) -> list[Person]:

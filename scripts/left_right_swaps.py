@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import sys
 
-from adafuse.eval.cache import load_cache
+from adafuse.models.cache import load_cache
 from adafuse.fusion import to_image
 from adafuse.models.codec import argmax
 

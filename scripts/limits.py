@@ -23,17 +23,24 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import torch
 
 from adafuse.data.joints import OCCLUSION_PERSON_FLIP
 from adafuse.eval import metrics as M
 from adafuse.eval.accumulate import MethodAccumulator
-from adafuse.eval.cache import CachedBatch, load_cache
-from adafuse.eval.methods import MethodOutput, run_method
+from adafuse.models.cache import CachedBatch, load_cache
+from adafuse.engine import reconstruct
 from adafuse.fusion import fuse_methods, to_image
+from adafuse.fusion.weightnet import load_weight_net
 from adafuse.geometry.triangulation import triangulate
-from adafuse.train.fusion import load_weight_net, target_points
+from adafuse.train.fusion import target_points
+
+
+def run_method(name, b, fcfg, net=None, fused=None):
+    """One method on a cached batch through the engine (the paper's 0/1 view weights, as the evaluation)."""
+    return reconstruct(name, b.heatmaps, b.affine, b.cameras, fcfg, net, fused=fused)
 
 FLIP = torch.tensor(OCCLUSION_PERSON_FLIP)
 LEFT = [j for j in range(len(FLIP)) if FLIP[j] > j]
@@ -100,8 +107,9 @@ def main(argv: list[str] | None = None) -> dict:
         accs["adafuse"].add(b, run_method("adafuse", b, fcfg, net, fused=out["adafuse"]))
         accs["adafuse, oracle weights"].add(b, run_method("adafuse", b, fcfg, oracle, fused=out["oracle"]))
         use = out["nofuse"].usable.bool() & b.visible
-        tri = triangulate(b.cameras, nofuse_2d, use.float())
-        accs["nofuse, visible views only"].add(b, MethodOutput(nofuse_2d, tri.points, tri.valid.bool(), None, use))
+        tri = triangulate(b.cameras.to(dtype=torch.float64), nofuse_2d.double(), use.double())
+        accs["nofuse, visible views only"].add(b, SimpleNamespace(joints_2d=nofuse_2d, points=tri.points,
+                                                                  valid=tri.valid.bool(), weights=None))
         accs["nofuse, oracle left/right"].add(bs, run_method("nofuse", bs, fcfg, fused=out_s["nofuse"]))
         accs["adafuse, oracle left/right"].add(bs, run_method("adafuse", bs, fcfg, net, fused=out_s["adafuse"]))
         for m in ("nofuse", "adafuse"):

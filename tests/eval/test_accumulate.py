@@ -1,10 +1,11 @@
+from types import SimpleNamespace
+
 import pytest
 import torch
 
 from adafuse.config.train import CacheConfig, PseudoBackboneConfig
 from adafuse.eval.accumulate import MethodAccumulator
-from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
-from adafuse.eval.methods import MethodOutput
+from adafuse.models.cache import build_cache, load_cache, pseudo_predictor
 from adafuse.eval.synthetic import make_samples
 
 
@@ -28,7 +29,7 @@ def test_summary_matches_hand_computation(cache):
         valid[:, 0] = False  # the root never triangulated
         j2d = batch.joints_2d.clone()
         j2d[batch.occluded] += 100.0  # every occluded 2D joint wrong, every other exact
-        acc.add(batch, MethodOutput(j2d, X, valid, None, torch.ones(B, V, J, dtype=torch.bool)))
+        acc.add(batch, SimpleNamespace(joints_2d=j2d, points=X, valid=valid, weights=None))
         offsets.append(off)
     s = acc.summary()
     assert s["frames"] == 6

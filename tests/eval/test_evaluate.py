@@ -8,10 +8,18 @@ from adafuse.cli import main as cli_main
 from adafuse.config.train import CacheConfig, EvalConfig, FusionTrainConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError
 from adafuse.eval import evaluate as E
-from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
-from adafuse.eval.methods import METHODS, run_method
+from adafuse.models.cache import build_cache, load_cache, pseudo_predictor
+from adafuse.config.fusion import FusionConfig
+from adafuse.engine import METHODS, reconstruct
 from adafuse.eval.synthetic import look_at_rig, make_samples, write_annotations
-from adafuse.train.fusion import default_fusion_config, new_weight_net, train_from_caches
+from adafuse.fusion.weightnet import new_weight_net
+from adafuse.train.fusion import train_from_caches
+
+default_fusion_config = FusionConfig
+
+
+def run_method(name, b, fc, net=None):
+    return reconstruct(name, b.heatmaps, b.affine, b.cameras, fc, net)
 
 PSEUDO = PseudoBackboneConfig(heatmap_size=(32, 32), sigma=1.5)
 
@@ -42,7 +50,7 @@ def test_every_method_same_contract(cache, net):
     for m in METHODS:
         out = run_method(m, b, fc, net)
         assert out.joints_2d.shape == (3, 5, 15, 2), m
-        assert out.joints_3d.shape == (3, 15, 3) and out.valid.shape == (3, 15), m
+        assert out.points.shape == (3, 15, 3) and out.valid.shape == (3, 15), m
         assert out.usable.shape == (3, 5, 15), m
     with pytest.raises(AdafuseError, match="weight network"):
         run_method("adafuse", b, fc, None)
@@ -58,7 +66,7 @@ def test_weighted_dlt_uses_nofuse_joints_and_heatmap_maxima(cache, net):
     plain, weighted = run_method("nofuse", b, fc), run_method("nofuse_weighted", b, fc)
     assert torch.equal(weighted.joints_2d, plain.joints_2d) and torch.equal(weighted.usable, plain.usable)
     w = plain.usable.float() * b.heatmaps.flatten(-2).amax(-1).float()
-    assert torch.allclose(weighted.joints_3d, triangulate(b.cameras, plain.joints_2d, w).points, atol=1e-5)
+    assert torch.allclose(weighted.points, triangulate(b.cameras.to(dtype=torch.float64), plain.joints_2d, w.double()).points, atol=1e-9)
     # the pseudo-backbone weakens occluded joints' heatmaps, so weighting views by their maxima helps
     accs = E.evaluate_methods(cache, fc, net, EvalConfig(batch_size=4), ["nofuse", "nofuse_weighted"], progress=False)
     assert accs["nofuse_weighted"].summary()["mpjpe_mm"] < 0.9 * accs["nofuse"].summary()["mpjpe_mm"]

@@ -7,10 +7,11 @@ import torch
 
 
 from adafuse.config.infer import InferConfig  # noqa: E402
-from adafuse.infer import pipeline  # noqa: E402
-from adafuse.infer.detector import Detections  # noqa: E402
-from adafuse.io.keypoints import box_affine, keypoints_to_heatmaps, mapping_matrix  # noqa: E402
-from adafuse.models.base import HeatmapOutput  # noqa: E402
+from adafuse.infer import pipeline, sources  # noqa: E402
+from adafuse.models.detector import Detections  # noqa: E402
+from adafuse.io.keypoints import mapping_matrix  # noqa: E402
+from adafuse.models.keypoints import box_affine, keypoints_to_heatmaps  # noqa: E402
+from adafuse.models.base import Backbone, HeatmapOutput  # noqa: E402
 
 from infer_rig import BODY_25B_REST, make_cameras, write_pose2sim_toml  # noqa: E402
 
@@ -49,13 +50,13 @@ class FakeDetector:
         return Detections(box[None], kps[None], np.array([0.9]))
 
 
-class FakeBackbone:
+class FakeBackbone(Backbone):
     """Renders the true 2D joints as heatmaps in the crop of the box it is given."""
 
     def __init__(self, uv):
         self.uv, self.boxes = uv, []
 
-    def __call__(self, images, boxes):
+    def predict(self, images, boxes):
         t = int(images[0, 0, 0, 0, 2])  # RGB: the frame is in blue
         self.boxes.append(boxes.clone())
         A = box_affine(boxes.double(), (64, 64), 1.25)
@@ -72,7 +73,7 @@ def test_image_mode_tracks_the_person_from_the_previous_pose(tmp_path, monkeypat
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     det, bb = FakeDetector(uv), FakeBackbone(uv)
     monkeypatch.setattr(pipeline, "_load_detector", lambda: det)
-    monkeypatch.setattr(pipeline, "_load_backbone", lambda say: bb)
+    monkeypatch.setattr(pipeline, "_load_backbone", lambda: bb)
     res = pipeline.run_inference(
         pipeline.InferenceInputs(calib, tmp_path / "out", images=tmp_path / "images"),
         InferConfig(method="scorefuse", fps=25.0, overlays=1), progress=False, log=lambda m: None)
@@ -96,7 +97,7 @@ def test_frame_reader_video(tmp_path):
     for t in range(6):
         w.write(np.full((48, 64, 3), 40 * t, np.uint8))
     w.release()
-    r = pipeline.FrameReader(videos=[path, path])
+    r = sources.FrameReader(videos=[path, path])
     assert r.length == 6 and r.fps == pytest.approx(30.0) and r.names == ["cam01", "cam01"]
     a = r.read(3)
     assert a[0].shape == (48, 64, 3) and abs(int(a[0].mean()) - 120) < 10
@@ -105,7 +106,7 @@ def test_frame_reader_video(tmp_path):
 
 
 def test_detector_anchors():
-    from adafuse.infer.detector import anchors
+    from adafuse.models.detector import anchors
 
     a = anchors()
     assert a.shape == (2254, 2)
@@ -123,7 +124,7 @@ def test_real_detector_if_fetched():
     model = cache_dir() / "blazepose-full" / "pose_detection.tflite"
     # The README's test command fetches the models first; a missing model is a failure, not a skip.
     assert model.is_file(), "blazepose-full not fetched: run `adafuse models fetch`"
-    from adafuse.infer.detector import PersonDetector
+    from adafuse.models.detector import PersonDetector
 
     empty = PersonDetector(model).detect_image(np.full((480, 640, 3), 128, np.uint8))
     assert empty.boxes.shape[1:] == (4,) and empty.keypoints.shape[1:] == (4, 2)

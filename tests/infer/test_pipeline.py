@@ -7,7 +7,8 @@ from adafuse.config.infer import FilterConfig, InferConfig
 from adafuse.errors import AdafuseError
 
 
-from adafuse.infer.pipeline import InferenceInputs, match_cameras, run_inference  # noqa: E402
+from adafuse.infer.pipeline import InferenceInputs, run_inference  # noqa: E402
+from adafuse.infer.sources import match_cameras  # noqa: E402
 
 from infer_rig import build_rig  # noqa: E402
 
@@ -25,12 +26,15 @@ def small_config(**kw):
     return InferConfig(**base)
 
 
-@pytest.mark.parametrize("method", ["nofuse", "scorefuse", "ransac"])
-def test_keypoints_mode_recovers_the_pose(tmp_path, method):
+@pytest.mark.parametrize("method,joints", [("nofuse", "input"), ("scorefuse", "input"), ("ransac", "input"),
+                                          ("scorefuse", "occlusion_person")])
+def test_keypoints_mode_recovers_the_pose(tmp_path, method, joints):
     rig = build_rig(tmp_path, frames=6)
-    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]), small_config(method=method),
-                        progress=False, log=lambda m: None)
-    gt = _map3d(rig.world)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                        small_config(method=method, joints=joints), progress=False, log=lambda m: None)
+    # every BODY_25B keypoint by default, the paper's 15 joints on request
+    gt = rig.world if joints == "input" else _map3d(rig.world)
+    assert res.joint_names[0] == ("Nose" if joints == "input" else "root")
     err = np.linalg.norm(res.joints - gt, axis=-1)
     assert res.valid.all()
     assert np.median(err) < 0.01 and err.max() < 0.03, err.max()
@@ -52,12 +56,12 @@ def test_outputs_and_summary(tmp_path):
     assert len(list((out / "overlays").glob("*.jpg"))) == 4  # one frame, four cameras
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["cameras"]) == {"cam_01", "cam_02", "cam_03", "cam_04"}
-    assert summary["frames"] == 8 and summary["joints"]["rknee"]["mean_cameras"] == 4
+    assert summary["frames"] == 8 and summary["joints"]["RKnee"]["mean_cameras"] == 4
     with np.load(out / "joints3d.npz") as z:
         np.testing.assert_allclose(z["joints_raw"], res.joints_raw)
-        assert z["joints"].shape == (8, 15, 3) and list(z["camera_names"]) == res.camera_names
+        assert z["joints"].shape == (8, 25, 3) and list(z["camera_names"]) == res.camera_names
     doc = json.loads((out / "joints3d.json").read_text())
-    assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "root"
+    assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "Nose" and "RHeel" in doc["joint_names"]
 
 
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
@@ -68,7 +72,7 @@ def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
     assert any("cam_03" in m and "no person" in m for m in msgs)
     assert not res.used[1:4, 2].any() and res.used[0, 2].all()
     assert res.valid.all()  # three cameras are still enough
-    gt = _map3d(rig.world)
+    gt = rig.world
     assert np.linalg.norm(res.joints - gt, axis=-1).max() < 0.03
 
 
@@ -79,7 +83,7 @@ def test_numpy_keypoints_and_frame_range(tmp_path):
                         small_config(method="nofuse", frames=(2, 4), overlays=0, plot=False, skeleton="BODY_25B"),
                         progress=False, log=lambda m: None)
     assert res.frames == [2, 3, 4]
-    assert np.linalg.norm(res.joints - _map3d(rig.world)[2:5], axis=-1).max() < 0.03
+    assert np.linalg.norm(res.joints - rig.world[2:5], axis=-1).max() < 0.03
 
 
 def test_match_cameras():
@@ -136,7 +140,7 @@ def test_an_unreadable_camera_is_left_out(tmp_path):
     assert res.camera_names == ["cam_01", "cam_02", "cam_03"]
     assert any("cam04_json" in m and "left out" in m for m in msgs)
     assert any("cam_04" in m and "no input" in m for m in msgs)
-    assert np.linalg.norm(res.joints - _map3d(rig.world)[:3], axis=-1).max() < 0.03
+    assert np.linalg.norm(res.joints - rig.world[:3], axis=-1).max() < 0.03
 
 
 def test_adafuse_with_a_weight_net_checkpoint(tmp_path):
@@ -146,7 +150,7 @@ def test_adafuse_with_a_weight_net_checkpoint(tmp_path):
     from adafuse.config.base import config_to_dict
     from adafuse.config.fusion import FusionConfig
     from adafuse.fusion import WeightNet
-    from adafuse.train.checkpoint import save_atomic
+    from adafuse.io.checkpoint import save_atomic
 
     torch.manual_seed(0)
     fcfg = FusionConfig()
@@ -159,7 +163,7 @@ def test_adafuse_with_a_weight_net_checkpoint(tmp_path):
                         progress=False, log=lambda m: None)
     assert res.method == "adafuse" and res.valid.all()
     # with exact, consistent detections every weighting gives nearly the same 3D joints
-    assert np.linalg.norm(res.joints - _map3d(rig.world)[:2], axis=-1).max() < 0.03
+    assert np.linalg.norm(res.joints - rig.world[:2], axis=-1).max() < 0.03
     with pytest.raises(AdafuseError, match="not found"):
         run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
                       small_config(method="adafuse", weights=str(tmp_path / "none.pt")),
@@ -170,7 +174,7 @@ def test_boxes_from_projection_contain_the_pose_with_room_to_move():
     import torch
 
     from adafuse.fusion.synthetic import circle_rig
-    from adafuse.infer.pipeline import boxes_from_projection
+    from adafuse.infer.persons import boxes_from_projection
 
     cams = circle_rig(1, 4, seed=3)[0][0]
     X = torch.randn(15, 3, generator=torch.Generator().manual_seed(0), dtype=cams.dtype) * 0.3

@@ -2,12 +2,10 @@ import json
 
 import numpy as np
 import pytest
-import torch
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.io import keypoints as kp
-from adafuse.models.codec import soft_argmax
 
 J = {n: i for i, n in enumerate(OCCLUSION_PERSON)}
 
@@ -150,23 +148,3 @@ def test_load_numpy_keypoints(tmp_path):
         kp.load_numpy_keypoints([tmp_path / "bad.npy"])
 
 
-def test_heatmaps_round_trip_through_affine():
-    rng = np.random.default_rng(1)
-    pts = torch.from_numpy(rng.uniform(300, 700, (2, 3, 15, 2)))
-    conf = torch.from_numpy(rng.uniform(0.3, 1.0, (2, 3, 15)))
-    conf[0, 1, 4] = 0.0
-    lo, hi = pts.amin(-2), pts.amax(-2)
-    boxes = torch.cat([lo, hi], -1)
-    A = kp.box_affine(boxes, (64, 48), padding=1.25)
-    hm = kp.keypoints_to_heatmaps(pts, conf, A, (64, 48), sigma=1.0)
-    assert hm.shape == (2, 3, 15, 48, 64)
-    assert float(hm[0, 1, 4].abs().max()) == 0.0
-    peak = hm.flatten(-2).amax(-1)
-    assert torch.all(peak <= conf + 1e-9) and torch.all(peak[conf > 0] > 0.75 * conf[conf > 0])
-    coords, _ = soft_argmax(hm, temperature=None)  # the centre of mass of a whole Gaussian is its centre
-    back = torch.linalg.solve(A[..., None, :, :], torch.cat([coords, torch.ones_like(coords[..., :1])], -1).unsqueeze(-1))
-    err = (back.squeeze(-1)[..., :2] - pts).norm(dim=-1)[conf > 0]
-    scale = float(A[..., 0, 0].min())
-    assert float(err.max()) * scale < 0.01  # under 0.01 heatmap cells
-    with pytest.raises(ShapeError):
-        kp.keypoints_to_heatmaps(pts, conf[..., :3], A, (64, 48))

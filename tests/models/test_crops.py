@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from adafuse.errors import ShapeError
 from adafuse.geometry.camera import Cameras
+from adafuse.geometry.conversions import apply_affine
 from adafuse.models.crops import (
-    apply_affine, box_center_size, crop_affine, crop_boxes, crop_views, input_to_heatmap, random_augmentation, warp,
+    box_center_size, crop_affine, crop_boxes, crop_views, input_to_heatmap, random_augmentation, warp,
 )
 
 

@@ -5,7 +5,8 @@ import torch
 
 from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.codec import encode
-from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.crops import crop_boxes, input_to_heatmap
 from adafuse.models.evaluate import PCKhAccumulator, evaluate, pckh_hits
 
 

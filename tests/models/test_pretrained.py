@@ -5,7 +5,7 @@ from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import MissingDependencyError, ShapeError
 from adafuse.models import store
 from adafuse.models.codec import decode, encode
-from adafuse.models.crops import apply_affine
+from adafuse.geometry.conversions import apply_affine
 from adafuse.models.pretrained import DERIVED, EXACT, NUM_LANDMARKS, blazepose_to_joints, input_to_blazepose_heatmap
 
 

@@ -6,10 +6,11 @@ from adafuse.config.base import config_to_dict
 from adafuse.errors import ConfigError, ShapeError
 from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.codec import decode, encode
-from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.crops import crop_boxes, input_to_heatmap
 from adafuse.data.joints import OCCLUSION_PERSON_FLIP
 from adafuse.models.simplebaseline import PoseResNet, ResNet, SimpleBaseline, build_network, flip_test_heatmaps
-from adafuse.train.checkpoint import save_atomic
+from adafuse.io.checkpoint import save_atomic
 
 # Parameter counts of torchvision's resnetN minus its 1000-class fc layer (2048*1000+1000 or 512*1000+1000),
 # from torchvision's model documentation: 11,689,512 / 21,797,672 / 25,557,032 / 44,549,160 / 60,192,808.

@@ -11,7 +11,7 @@ from adafuse.config.backbone import BackboneConfig, ModelConfig, OptimConfig
 from adafuse.errors import AdafuseError
 from adafuse.models.simplebaseline import SimpleBaseline
 from adafuse.train.backbone import joints_mse, train
-from adafuse.train.checkpoint import load
+from adafuse.io.checkpoint import load
 
 from .conftest import ToyDataset
 

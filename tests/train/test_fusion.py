@@ -8,9 +8,10 @@ from adafuse.cli import main as cli_main
 from adafuse.config.fusion import FusionConfig
 from adafuse.config.train import CacheConfig, FusionTrainConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError, ConfigError
-from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
+from adafuse.models.cache import build_cache, load_cache, pseudo_predictor
 from adafuse.eval.synthetic import make_samples, write_annotations
 from adafuse.train import fusion as TF
+from adafuse.fusion.weightnet import load_weight_net, new_weight_net
 
 PSEUDO = PseudoBackboneConfig(heatmap_size=(32, 32), sigma=1.5, occluded_shift=(3.0, 7.0))
 
@@ -58,13 +59,13 @@ def test_robust_loss_hand_value_and_mask():
 
 
 def test_mse_loss_ignores_scale_and_sees_shape():
-    from adafuse.eval.pseudo import gaussian_heatmaps
+    from adafuse.models.codec import encode
 
     p = torch.tensor([[[[10.0, 12.0]]]])
-    t = gaussian_heatmaps(p, torch.ones(1, 1, 1), (32, 32), 2.0)
+    t = encode(p, (32, 32), 2.0)[0]
     m = torch.ones(1, 1, 1, dtype=torch.bool)
     assert TF.heatmap_mse_loss(3.0 * t, p, m, 2.0).item() == pytest.approx(0.0, abs=1e-10)
-    shifted = gaussian_heatmaps(p + 4, torch.ones(1, 1, 1), (32, 32), 2.0)
+    shifted = encode(p + 4, (32, 32), 2.0)[0]
     assert TF.heatmap_mse_loss(shifted, p, m, 2.0).item() > 1e-3
 
 
@@ -90,7 +91,7 @@ def test_robust_loss_training_step_changes_weights(cache, tmp_path):
                             max_steps_per_epoch=1, lr=1e-2)
     res = TF.train_from_caches(cfg, cache, None, progress=False)
     torch.manual_seed(cfg.seed)
-    fresh = TF.new_weight_net(TF.fusion_config_for(cfg)).state_dict()
+    fresh = new_weight_net(TF.fusion_config_for(cfg)).state_dict()
     trained = torch.load(res["weight_net"], weights_only=True)["weight_net"]
     assert any(not torch.equal(fresh[k], trained[k]) for k in fresh)
     assert res["metrics"]["loss"] > 0
@@ -106,7 +107,7 @@ def test_train_resume_and_load(cache, tmp_path):
     assert float(rows[-1]["val_adafuse_mpjpe_mm"]) > 0
     for f in ("last.pt", "epoch_000.pt", "epoch_001.pt", "weight_net.pt", "metrics.json", "config.json"):
         assert (tmp_path / "run" / f).exists(), f
-    net, fcfg, info = TF.load_weight_net(full["weight_net"])
+    net, fcfg, info = load_weight_net(full["weight_net"])
     assert info["mode"] == "full" and info["seed"] == 0 and info["epoch"] == 1
     assert not net.training
     # an existing run is not overwritten without resume
@@ -156,7 +157,7 @@ def test_joint_finetuning_trains_backbone_with_frozen_bn(tmp_path):
     from adafuse.config import config_to_dict
     from adafuse.config.backbone import BackboneConfig, ModelConfig
     from adafuse.models.simplebaseline import SimpleBaseline, build_network
-    from adafuse.train.checkpoint import save_atomic
+    from adafuse.io.checkpoint import save_atomic
 
     # width 16, not 8: with 8 channels, torch 2.13's oneDNN convolution backward (weights) corrupts the heap on
     # AVX-512/AMX CPUs with 2 threads (gdb: free() in mkldnn_convolution_backward_weights); 16 is clear of it

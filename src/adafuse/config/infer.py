@@ -29,6 +29,8 @@ class InferConfig:
 
     method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
         ``heuristicfuse``, ``nofuse`` or ``ransac`` (NoFuse heatmaps, RANSAC triangulation).
+    joints: which joints are reconstructed from 2D keypoints: ``input`` (every keypoint of the input's skeleton,
+        named as it names them) or ``occlusion_person`` (mapped to the paper's 15 joints first).
     skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
         HALPE_26, COCO_17, BLAZEPOSE, OCCLUSION_PERSON).
     person: how one person is chosen per view when several are detected: ``multiview`` (the combination across
@@ -60,6 +62,7 @@ class InferConfig:
     """
 
     method: str = "auto"
+    joints: str = "input"
     skeleton: str = "auto"
     person: str = "multiview"
     association_max_px: float = 60.0
@@ -85,3 +88,4 @@ class InferConfig:
 
 METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
 PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
+JOINT_SETS = ("input", "occlusion_person")

@@ -12,7 +12,7 @@ from adafuse.config.fusion import FusionConfig
 
 @dataclass(frozen=True)
 class PseudoBackboneConfig:
-    """The ``gt-noisy`` pseudo-backbone (NOT a trained network; see ``adafuse.eval.pseudo``).
+    """The ``gt-noisy`` pseudo-backbone (NOT a trained network; see ``adafuse.models.pseudo``).
 
     Amplitudes are heatmap peak values; shifts and jitter are heatmap cells.
     """
@@ -90,6 +90,7 @@ class EvalConfig:
     ransac_threshold_px: float = 0.0  # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)
     ransac_grid_px: tuple[float, ...] = (2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 20.0)
     ransac_select_frames: int = 64  # frames used to pick the threshold (lowest RANSAC MPJPE; favours RANSAC)
+    view_weights: str = "usable"  # adafuse.engine's view-weight rule: the paper's 0/1 rule (or "confidence")
     pckh_t: float = 0.5
     pckh_head_fraction: float = 0.025  # paper: head length = 2.5% of the box width
     error_groups: int = 6  # paper Fig. 12

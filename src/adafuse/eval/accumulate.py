@@ -13,8 +13,8 @@ from torch import Tensor
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.eval import metrics as M
-from adafuse.eval.cache import CachedBatch
-from adafuse.eval.methods import MethodOutput
+from adafuse.models.cache import CachedBatch
+from adafuse.engine import Reconstruction
 
 
 def _f(x: Tensor | float) -> float | None:
@@ -41,8 +41,8 @@ class MethodAccumulator:
     pckh_curve: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     _parts: dict[str, list[Tensor]] = field(default_factory=dict)
 
-    def add(self, batch: CachedBatch, out: MethodOutput) -> None:
-        err = M.joint_errors(out.joints_3d.double(), batch.joints_world.double())  # (B, J) m
+    def add(self, batch: CachedBatch, out: Reconstruction) -> None:
+        err = M.joint_errors(out.points.double(), batch.joints_world.double())  # (B, J) m
         gt_ok = batch.in_image.sum(-2) >= self.min_gt_views
         valid = out.valid.bool() & gt_ok & torch.isfinite(err)
         hits = M.pckh_correct(out.joints_2d.double(), batch.joints_2d.double(), batch.box.double(), self.pckh_t,

@@ -5,7 +5,7 @@ Runs NoFuse, HeuristicFuse, ScoreFuse, RANSAC and AdaFuse on the same validation
 backbone under ``--out/cache`` (or ``--cache DIR``), so re-running, or running other variants, is cheap.
 
 ``--backbone gt-noisy`` uses the pseudo-backbone (heatmaps made from the ground truth with occlusion-like
-failures, see ``adafuse.eval.pseudo``): it tests the machinery without a trained network and is labelled as such.
+failures, see ``adafuse.models.pseudo``): it tests the machinery without a trained network and is labelled as such.
 """
 
 from __future__ import annotations
@@ -54,10 +54,10 @@ def _parse_rig(text: str) -> tuple[str, str, str | None]:
 def main(args: argparse.Namespace) -> int:
     from adafuse.config.base import merge_config
     from adafuse.config.train import PseudoBackboneConfig
-    from adafuse.eval.cache import GT_NOISY, cache_folder, cached_split
+    from adafuse.models.cache import GT_NOISY, cache_folder, cached_split
     from adafuse.eval.evaluate import run_evaluation
     from adafuse.eval.report import write_report
-    from adafuse.train.fusion import load_weight_net
+    from adafuse.fusion.weightnet import load_weight_net
 
     cfg = load_config(args.config, EvalConfig) if args.config else EvalConfig()
     if args.split:

@@ -1,7 +1,8 @@
 """The paper's evaluation on cached heatmaps: every method on the same frames, and the analyses.
 
-- ``evaluate_methods``: NoFuse, HeuristicFuse, ScoreFuse, RANSAC and AdaFuse through one contract
-  (``adafuse.eval.methods.run_method``), accumulated per frame (``adafuse.eval.accumulate``);
+- ``evaluate_methods``: NoFuse, HeuristicFuse, ScoreFuse, RANSAC and AdaFuse through the reconstruction engine
+  (``adafuse.engine.reconstruct_methods``, the code ``adafuse infer`` runs; view-weight rule
+  ``EvalConfig.view_weights``, the paper's 0/1 rule by default), accumulated per frame (``adafuse.eval.accumulate``);
 - ``error_groups``: MPJPE of every method in six groups of NoFuse's per-frame error (paper Fig. 12);
 - ``camera_sweep``: MPJPE against the number of cameras, nested subsets of views (paper's Panoptic figure);
 - ``ablation``: weight networks trained with appearance only / geometry only (paper Table 4);
@@ -21,15 +22,20 @@ from typing import Any, Iterable, Sequence
 import torch
 from tqdm import tqdm
 
+from adafuse.config.engine import EngineConfig
 from adafuse.config.train import EvalConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
 from adafuse.eval import metrics as M
 from adafuse.eval.accumulate import MethodAccumulator
-from adafuse.eval.cache import FrameCache
-from adafuse.eval.methods import METHODS, fusion_of, run_method
-from adafuse.fusion import fuse_methods
+from adafuse.models.cache import FrameCache
+from adafuse.engine import METHODS, fuse_all, reconstruct_methods
 from adafuse.geometry.camera import Cameras
+
+
+def engine_config(cfg: EvalConfig) -> EngineConfig:
+    """The engine settings of an evaluation (view-weight rule, RANSAC threshold and seed)."""
+    return EngineConfig(view_weights=cfg.view_weights, ransac_threshold_px=cfg.ransac_threshold_px, seed=cfg.seed)
 
 
 def _nan_to_none(x: float) -> float | None:
@@ -65,20 +71,18 @@ def evaluate_methods(
         raise AdafuseError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
     if "ransac" in names and cfg.ransac_threshold_px <= 0:
         cfg = replace(cfg, ransac_threshold_px=select_ransac_threshold(cache, fusion_config, cfg, progress)["threshold_px"])
-    needed = sorted({fusion_of(m) for m in names})
+    ecfg = engine_config(cfg)
     accs = {m: MethodAccumulator(cfg.pckh_t, cfg.pckh_head_fraction) for m in names}
     n = len(cache) if cfg.max_frames <= 0 else min(cfg.max_frames, len(cache))
     bar = tqdm(total=n, desc=desc, unit="frame", disable=not progress, leave=False)
     for batch in cache.iter_batches(cfg.batch_size, n):
         if views is not None:
             batch = batch.views(views)
-        # every fusion method of this batch in one call (the epipolar line-max is shared); RANSAC uses NoFuse's
-        with torch.no_grad():
-            fused = fuse_methods(needed, batch.heatmaps, batch.heatmap_cameras, fusion_config, weight_net)
+        # every method of this batch in one engine call (the epipolar line-max is shared)
+        outs = reconstruct_methods(names, batch.heatmaps, batch.affine, batch.cameras, fusion_config, weight_net,
+                                   ecfg)
         for m in names:
-            out = run_method(m, batch, fusion_config, weight_net, cfg.ransac_threshold_px, cfg.seed,
-                             fused[fusion_of(m)])
-            accs[m].add(batch, out)
+            accs[m].add(batch, outs[m])
         bar.update(int(batch.index.numel()))
     bar.close()
     return accs
@@ -211,15 +215,12 @@ def weight_examples(cache: FrameCache, fusion_config: Any, weight_net: Any, n_fr
 
     Frames are taken where some joint is occluded in at least one view, in cache order.
     """
-    from adafuse.eval.methods import fuse_batch
-
     occ_any = (cache.data["occluded"] & cache.data["in_image"]).any(1).any(1)
     idx = torch.nonzero(occ_any).flatten()[:n_frames]
     if idx.numel() == 0:
         idx = torch.arange(min(n_frames, len(cache)))
     batch = cache.batch(idx)
-    with torch.no_grad():
-        out = fuse_batch("adafuse", batch, fusion_config, weight_net)
+    out = fuse_all(["adafuse"], batch.heatmaps, batch.affine, batch.cameras, fusion_config, weight_net)["adafuse"]
     w = out.weights  # (B, V, J)
     occ = batch.occluded & batch.in_image
     res = []
@@ -246,10 +247,11 @@ def select_ransac_threshold(cache: FrameCache, fusion_config: Any, cfg: EvalConf
     n = cfg.ransac_select_frames if cfg.max_frames <= 0 else min(cfg.ransac_select_frames, cfg.max_frames)
     accs = [MethodAccumulator(cfg.pckh_t, cfg.pckh_head_fraction) for _ in cfg.ransac_grid_px]
     for batch in cache.iter_batches(cfg.batch_size, n):
-        with torch.no_grad():
-            fused = fuse_methods(["nofuse"], batch.heatmaps, batch.heatmap_cameras, fusion_config)["nofuse"]
+        fused = fuse_all(["nofuse"], batch.heatmaps, batch.affine, batch.cameras, fusion_config)
         for acc, thr in zip(accs, cfg.ransac_grid_px):  # NoFuse once, RANSAC at every threshold
-            acc.add(batch, run_method("ransac", batch, fusion_config, None, thr, cfg.seed, fused))
+            ecfg = replace(engine_config(cfg), ransac_threshold_px=thr)
+            acc.add(batch, reconstruct_methods(["ransac"], batch.heatmaps, batch.affine, batch.cameras, fusion_config,
+                                               None, ecfg, fused=fused)["ransac"])
     scores = [a.summary()["mpjpe_mm"] for a in accs]
     finite = [(s, t) for s, t in zip(scores, cfg.ransac_grid_px) if s is not None]
     best = min(finite)[1] if finite else cfg.ransac_grid_px[0]
@@ -299,7 +301,7 @@ def run_evaluation(
         "views": cache.num_views, "joints": cache.num_joints,
         "backbone": cache.meta.get("backbone"), "data": cache.meta.get("data"), "split": cache.meta.get("split"),
         "ransac_threshold_px": cfg.ransac_threshold_px, "ransac_selection": ransac, "pckh_t": cfg.pckh_t,
-        "pckh_head_fraction": cfg.pckh_head_fraction, "seed": cfg.seed,
+        "pckh_head_fraction": cfg.pckh_head_fraction, "seed": cfg.seed, "view_weights": cfg.view_weights,
         "mpjpe": "protocol 1 (no alignment), mean over valid joints (in >= 2 images and triangulated); "
                  "mpjpe_masked_as_zero_mm is the official code's figure (invalid joints count as 0)",
     }

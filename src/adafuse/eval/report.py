@@ -11,7 +11,9 @@ from pathlib import Path
 from typing import Any
 
 from adafuse.io.atomic import write_text_atomic
-from adafuse.eval.methods import LABELS
+from adafuse.engine import METHODS as _METHODS
+
+LABELS = {m.name: m.label for m in _METHODS.values()}
 
 GOAL_RATIO = 0.35  # AdaFuse MPJPE <= 0.35 x NoFuse
 GOAL_PCKH_OCCLUDED = 0.90

@@ -13,6 +13,7 @@ import torch
 from torch import Tensor
 
 from adafuse.geometry.camera import Cameras
+from adafuse.models.codec import encode
 
 __all__ = ["look_at", "circle_rig", "gaussian_heatmaps", "random_pose"]
 
@@ -91,7 +92,7 @@ def circle_rig(
 
 
 def gaussian_heatmaps(points: Tensor, size: tuple[int, int], sigma: float = 2.0, dtype=torch.float32) -> Tensor:
-    """Unit-peak Gaussian heatmaps.
+    """Unit-peak Gaussian heatmaps (``adafuse.models.codec.encode``, computed in float64).
 
     Args:
         points: (*, 2) heatmap pixels (x, y); NaN gives an all-zero heatmap.
@@ -101,11 +102,6 @@ def gaussian_heatmaps(points: Tensor, size: tuple[int, int], sigma: float = 2.0,
         (*, h, w) ``exp(-|p - x|^2 / (2 sigma^2))``.
     """
     w, h = size
-    xs = torch.arange(w, dtype=torch.float64)
-    ys = torch.arange(h, dtype=torch.float64)
-    px = points[..., 0:1].to(torch.float64)
-    py = points[..., 1:2].to(torch.float64)
-    gx = torch.exp(-((xs - px) ** 2) / (2 * sigma**2))  # (*, w)
-    gy = torch.exp(-((ys - py) ** 2) / (2 * sigma**2))  # (*, h)
-    out = gy.unsqueeze(-1) * gx.unsqueeze(-2)
-    return torch.nan_to_num(out, nan=0.0).to(dtype)
+    hm = encode(points.to(torch.float64).reshape(-1, 2), size, sigma)[0]
+    return hm.reshape(*points.shape[:-1], h, w).to(dtype)
+

@@ -16,16 +16,23 @@ gives the paper's ablations. About 8 k parameters with the defaults (the officia
 
 from __future__ import annotations
 
+from importlib import resources
+from pathlib import Path
+
 import torch
 from torch import Tensor, nn
 
+from adafuse.config.base import merge_config
 from adafuse.config.fusion import FusionConfig, WeightNetConfig
-from adafuse.errors import ConfigError, ShapeError
+from adafuse.errors import AdafuseError, ConfigError, ShapeError
+from adafuse.io.checkpoint import load
 from adafuse.fusion.softargmax import soft_argmax
 from adafuse.geometry.camera import Cameras
 from adafuse.geometry.epipolar import fundamental_matrices, pairwise_sampson_distance
 
-__all__ = ["WeightNet"]
+__all__ = ["WeightNet", "CHECKPOINT_KIND", "new_weight_net", "load_weight_net", "shipped_weight_net"]
+
+CHECKPOINT_KIND = "adafuse-weight-net"
 
 
 class WeightNet(nn.Module):
@@ -106,3 +113,37 @@ class WeightNet(nn.Module):
             feats.append((emb * m).sum(2) / m.sum(2).clamp_min(1.0))
         logits = self.head(torch.cat(feats, -1)).squeeze(-1)
         return torch.sigmoid(logits) * (maxval > fz.threshold).to(dtype)
+
+
+# ---- checkpoints --------------------------------------------------------------------------------------------------
+def new_weight_net(fusion_config: FusionConfig) -> WeightNet:
+    """A fresh ``WeightNet`` sized by ``fusion_config.weightnet`` (its ``features`` say which inputs it uses:
+    "both", "appearance" or "geometry")."""
+    return WeightNet(fusion_config.weightnet, fusion_config)
+
+
+def load_weight_net(path: str | Path) -> tuple[WeightNet, FusionConfig, dict]:
+    """Load a weight net written by ``adafuse train fusion`` (``weight_net.pt``, ``last.pt`` or ``epoch_*.pt``).
+
+    Returns:
+        (net in eval mode, its ``FusionConfig``, the checkpoint's info: mode, seed, metrics, train config).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise AdafuseError(f"{path}: weight-net checkpoint not found")
+    ckpt = load(path)
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != CHECKPOINT_KIND:
+        raise AdafuseError(f"{path}: not a weight-net checkpoint of `adafuse train fusion`")
+    fcfg = merge_config(FusionConfig(), ckpt.get("fusion_config", {}), where=f"{path}:fusion_config")
+    net = new_weight_net(fcfg)
+    net.load_state_dict(ckpt["weight_net"])
+    net.eval()
+    info = {k: ckpt.get(k) for k in ("mode", "seed", "metrics", "train_config", "epoch")}
+    return net, fcfg, info
+
+
+def shipped_weight_net() -> Path | None:
+    """The weight-net checkpoint shipped in the package (``adafuse/assets/**/weight_net*.pt``), or None."""
+    root = Path(str(resources.files("adafuse") / "assets"))
+    found = sorted(root.rglob("weight_net*.pt")) if root.is_dir() else []
+    return found[0] if found else None

@@ -223,6 +223,7 @@ def apply_affine(A: Tensor, points: Tensor) -> Tensor:
     """Map points (*, N, 2) by affines (*, 3, 3) -> (*, N, 2)."""
     check_shape("A", A, (3, 3))
     check_shape("points", points, (None, 2))
+    A = A.to(points.dtype)
     return points @ A[..., :2, :2].transpose(-1, -2) + A[..., None, :2, 2]
 
 

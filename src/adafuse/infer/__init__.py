@@ -2,8 +2,8 @@
 
 - ``run_inference(InferenceInputs(calib, out, keypoints=..., videos=..., images=...), InferConfig(...))``
   -> ``InferenceResult`` (``adafuse.infer.pipeline``);
-- ``fetch_pose2sim_demo()`` / ``demo_paths()`` / ``demo_inputs(out, mode)``: Pose2Sim's real 4-camera demo
-  (``adafuse.infer.demo_data``);
+- ``fetch_pose2sim_demo()`` / ``demo_paths()``: Pose2Sim's real 4-camera demo (``adafuse.models.demo_data``);
+  ``demo_inputs(out, mode)``: the demo as inputs of a run (``adafuse.infer.sources``);
 - ``butterworth`` / ``interpolate_gaps``: temporal post-processing (``adafuse.infer.filter``).
 
 The submodules are imported lazily so that ``import adafuse.infer`` stays light.
@@ -16,9 +16,9 @@ from typing import Any
 
 _EXPORTS = {
     "run_inference": "adafuse.infer.pipeline", "InferenceInputs": "adafuse.infer.pipeline",
-    "InferenceResult": "adafuse.infer.pipeline", "format_summary": "adafuse.infer.pipeline",
-    "fetch_pose2sim_demo": "adafuse.infer.demo_data", "demo_paths": "adafuse.infer.demo_data",
-    "demo_inputs": "adafuse.infer.demo_data",
+    "InferenceResult": "adafuse.infer.pipeline", "format_summary": "adafuse.infer.outputs",
+    "fetch_pose2sim_demo": "adafuse.models.demo_data", "demo_paths": "adafuse.models.demo_data",
+    "demo_inputs": "adafuse.infer.sources",
     "butterworth": "adafuse.infer.filter", "interpolate_gaps": "adafuse.infer.filter",
 }
 __all__ = sorted(_EXPORTS)

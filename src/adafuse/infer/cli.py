@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from adafuse.config.infer import METHODS, PERSON_SELECTIONS
+from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -35,6 +35,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--weights", help="AdaFuse weight-net checkpoint")
     parser.add_argument("--skeleton", help="skeleton of the keypoints: auto (default), BODY_25, BODY_25B, HALPE_26, "
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")
+    parser.add_argument("--joints", choices=JOINT_SETS, help="joints reconstructed from keypoints: input (every "
+                        "keypoint of the input skeleton, default) or occlusion_person (the paper's 15)")
     parser.add_argument("--person", choices=PERSON_SELECTIONS, help="person selection when several are detected")
     parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
     parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
@@ -58,7 +60,8 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from adafuse.infer.pipeline import config_from_args, format_summary, run_inference
+    from adafuse.infer.outputs import format_summary
+    from adafuse.infer.pipeline import config_from_args, run_inference
 
     inputs, cfg = config_from_args(args)
     result = run_inference(inputs, cfg, progress=not args.quiet and not args.json)

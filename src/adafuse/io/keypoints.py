@@ -1,4 +1,4 @@
-"""2D keypoints from other tools (OpenPose JSON, NumPy arrays) mapped to our joints, and turned into heatmaps.
+"""2D keypoints from other tools (OpenPose JSON, NumPy arrays): reading, skeletons, and mapping to our joints.
 
 Skeletons (keypoint orders exactly as OpenPose and Pose2Sim's ``skeletons.py`` number them):
 
@@ -38,8 +38,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import torch
-from torch import Tensor
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ShapeError
@@ -357,52 +355,3 @@ def load_numpy_keypoints(paths: Sequence[str | Path]) -> np.ndarray:
     if out.shape[-1] != 3:
         raise ShapeError(f"keypoints must end in (x, y, confidence), got shape {out.shape}")
     return out
-
-
-# ---- heatmaps from keypoints ---------------------------------------------------------------------------------------
-
-def box_affine(boxes: Tensor, size: tuple[int, int], padding: float = 1.25) -> Tensor:
-    """Affines from image pixels to a (w, h) heatmap of a padded box grown to the heatmap's aspect ratio.
-
-    Args:
-        boxes: (*, 4) x0, y0, x1, y1 in image pixels.
-        size: heatmap (w, h).
-        padding: the box is enlarged by this factor about its centre.
-
-    Returns:
-        (*, 3, 3) affine ``A`` with heatmap pixel = A @ image pixel (pixel centres at integer coordinates).
-    """
-    from adafuse.models.crops import box_center_size, crop_affine
-
-    if not isinstance(boxes, Tensor) or boxes.shape[-1] != 4:
-        raise ShapeError(f"boxes must be a tensor of shape (*, 4), got {getattr(boxes, 'shape', type(boxes))}")
-    w, h = size
-    center, region = box_center_size(boxes, aspect=w / h, padding=padding)
-    return crop_affine(center, region, (w, h))
-
-
-def keypoints_to_heatmaps(
-    points: Tensor, confidence: Tensor, affine: Tensor, size: tuple[int, int], sigma: float = 2.0
-) -> Tensor:
-    """Render 2D detections as heatmaps: one Gaussian per joint, its peak equal to the detection's confidence.
-
-    Args:
-        points: (*, J, 2) image pixels (NaN where missing).
-        confidence: (*, J) in [0, 1]; 0 (or NaN point) gives an all-zero heatmap.
-        affine: (*, 3, 3) image pixels -> heatmap pixels (``box_affine``).
-        size: heatmap (w, h).
-        sigma: Gaussian standard deviation in heatmap pixels.
-
-    Returns:
-        (*, J, h, w) heatmaps.
-    """
-    from adafuse.models.codec import encode
-
-    if points.shape[-1] != 2 or confidence.shape != points.shape[:-1] or affine.shape[-2:] != (3, 3):
-        raise ShapeError(f"points (*, J, 2), confidence (*, J), affine (*, 3, 3) expected, got "
-                         f"{tuple(points.shape)}, {tuple(confidence.shape)}, {tuple(affine.shape)}")
-    hp = (affine[..., None, :2, :2] @ points.unsqueeze(-1)).squeeze(-1) + affine[..., None, :2, 2]  # (*, J, 2)
-    ok = torch.isfinite(hp).all(-1) & (confidence > 0)
-    hm, _ = encode(torch.where(ok.unsqueeze(-1), hp, torch.full_like(hp, float("nan"))), size, sigma)
-    amp = torch.where(ok, confidence.clamp(0, 1), torch.zeros_like(confidence))
-    return amp[..., None, None] * hm

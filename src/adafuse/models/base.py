@@ -60,6 +60,21 @@ class HeatmapOutput:
         return int(self.heatmaps.shape[-1]), int(self.heatmaps.shape[-2])
 
 
+@dataclass(frozen=True)
+class Frames:
+    """One batch of synchronised frames as every backbone takes them (``Backbone.from_frames``).
+
+    Attributes:
+        boxes: (B, V, 4) person boxes x0, y0, x1, y1 in image pixels (the whole image where no person was found).
+        images: (B, V, H, W, 3) uint8 RGB full images (image backbones), or None.
+        keypoints: (B, V, J, 3) 2D detections x, y, confidence (``KeypointHeatmaps``), or None.
+    """
+
+    boxes: Tensor
+    images: Tensor | None = None
+    keypoints: Tensor | None = None
+
+
 def check_inputs(images: Tensor, boxes: Tensor) -> None:
     """Raise ``ShapeError`` unless ``images`` is uint8 (B, V, H, W, 3) and ``boxes`` is (B, V, 4)."""
     if not isinstance(images, Tensor) or images.dim() != 5 or images.shape[-1] != 3:
@@ -97,3 +112,9 @@ class Backbone(abc.ABC):
     def __call__(self, images: Tensor, boxes: Tensor) -> HeatmapOutput:
         check_inputs(images, boxes)
         return self.predict(images, boxes)
+
+    def from_frames(self, frames: Frames) -> HeatmapOutput:
+        """Heatmaps of a batch of ``Frames`` (image backbones read ``frames.images``; see ``KeypointHeatmaps``)."""
+        if frames.images is None:
+            raise ShapeError(f"{type(self).__name__} needs images (Frames.images)")
+        return self(frames.images, frames.boxes)

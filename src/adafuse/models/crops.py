@@ -2,7 +2,7 @@
 
 Every crop, with or without augmentation (scale, rotation, shift), is a single 3x3 affine ``A`` from image pixels
 to crop pixels (pixel centres at integer coordinates, OpenCV's convention). The same ``A`` warps the image
-(``warp``), maps the 2D ground truth (``apply_affine``) and updates the camera (``Cameras.transform_image``), so the
+(``warp``), maps the 2D ground truth (``adafuse.geometry.conversions.apply_affine``) and updates the camera (``Cameras.transform_image``), so the
 epipolar geometry of augmented crops stays exact. The heatmap affine is ``input_to_heatmap(...) @ A``.
 """
 
@@ -100,6 +100,24 @@ def crop_affine(
     )
 
 
+def box_affine(boxes: Tensor, size: tuple[int, int], padding: float = 1.25) -> Tensor:
+    """Affines from image pixels to a (w, h) heatmap of a padded box grown to the heatmap's aspect ratio.
+
+    Args:
+        boxes: (*, 4) x0, y0, x1, y1 in image pixels.
+        size: heatmap (w, h).
+        padding: the box is enlarged by this factor about its centre.
+
+    Returns:
+        (*, 3, 3) affine ``A`` with heatmap pixel = A @ image pixel (pixel centres at integer coordinates).
+    """
+    if not isinstance(boxes, Tensor):
+        raise ShapeError(f"boxes must be a tensor of shape (*, 4), got {type(boxes).__name__}")
+    w, h = size
+    center, region = box_center_size(boxes, aspect=w / h, padding=padding)
+    return crop_affine(center, region, (w, h))
+
+
 def input_to_heatmap(in_size: Sequence[int] | int, hm_size: Sequence[int] | int, dtype=None) -> Tensor:
     """(3, 3) affine from network-input pixels to heatmap cells (cell ``i`` covers input pixels of its stride).
 
@@ -112,22 +130,6 @@ def input_to_heatmap(in_size: Sequence[int] | int, hm_size: Sequence[int] | int,
     A[0, 0], A[1, 1] = sx, sy
     A[0, 2], A[1, 2] = 0.5 * sx - 0.5, 0.5 * sy - 0.5
     return A
-
-
-def apply_affine(A: Tensor, points: Tensor) -> Tensor:
-    """Map points through affines.
-
-    Args:
-        A: (*, 3, 3) affine (last row 0, 0, 1).
-        points: (*, N, 2).
-
-    Returns:
-        (*, N, 2) ``A @ [x, y, 1]``.
-    """
-    check_shape("A", A, (3, 3))
-    check_shape("points", points, (None, 2))
-    A = A.to(points.dtype)
-    return points @ A[..., :2, :2].transpose(-1, -2) + A[..., None, :2, 2]
 
 
 def warp(images: Tensor, A: Tensor, out_size: Sequence[int] | int, backend: str = "auto") -> Tensor:

@@ -16,7 +16,7 @@ from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import ShapeError
 from adafuse.models.base import Backbone
 from adafuse.models.codec import decode
-from adafuse.models.crops import apply_affine
+from adafuse.geometry.conversions import apply_affine
 
 
 def pckh_hits(pred: Tensor, gt: Tensor, box_width: Tensor, t: float = 0.5, head_fraction: float = 0.025) -> Tensor:

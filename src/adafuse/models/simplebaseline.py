@@ -209,7 +209,7 @@ class SimpleBaseline(Backbone):
         """Load a checkpoint written by ``adafuse train backbone`` (``model.pt`` or ``last.pt``)."""
         from adafuse.config.backbone import BackboneConfig
         from adafuse.config.base import merge_config
-        from adafuse.train.checkpoint import load
+        from adafuse.io.checkpoint import load
 
         ckpt = load(path)
         cfg = merge_config(BackboneConfig(), ckpt["config"])

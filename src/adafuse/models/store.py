@@ -6,7 +6,7 @@ registries into the cache (``$ADAFUSE_CACHE`` or ``~/.cache/adafuse/models``):
 - ``blazepose-full`` (default): ``pip download mediapipe==0.10.21 --no-deps`` (Apache-2.0); only the two .tflite
   files are extracted from the wheel, the wheel is deleted.
 - ``blazepose-lite``, ``blazepose-heavy``: ``npm pack @mediapipe/pose@0.5.1675469404`` (Apache-2.0).
-- ``pose2sim-demo``: Pose2Sim's real 4-camera demo (``adafuse.infer.demo_data.fetch_pose2sim_demo``).
+- ``pose2sim-demo``: Pose2Sim's real 4-camera demo (``adafuse.models.demo_data.fetch_pose2sim_demo``).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from adafuse.errors import AdafuseError, MissingDependencyError
+from adafuse.io.paths import cache_dir
+from adafuse.models.demo_data import fetch_pose2sim_demo
 
 MEDIAPIPE_PIN = "mediapipe==0.10.21"
 NPM_POSE_PIN = "@mediapipe/pose@0.5.1675469404"
@@ -64,12 +66,6 @@ MODELS: dict[str, ModelSpec] = {
     ),
 }
 DEFAULT_MODEL = "blazepose-full"
-
-
-def cache_dir() -> Path:
-    """The model cache folder: ``$ADAFUSE_CACHE`` or ``~/.cache/adafuse/models``."""
-    env = os.environ.get("ADAFUSE_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "adafuse" / "models"
 
 
 def fetch_command(name: str) -> str:
@@ -137,10 +133,6 @@ def fetch(name: str = DEFAULT_MODEL, force: bool = False) -> Path:
     spec = MODELS[name]
     dest = cache_dir() / name
     if spec.source == "pose2sim":
-        try:
-            from adafuse.infer.demo_data import fetch_pose2sim_demo
-        except ImportError as exc:
-            raise MissingDependencyError(f"the Pose2Sim demo fetcher is not available in this version ({exc})") from exc
         result = fetch_pose2sim_demo(cache_dir(), force=force)
         return Path(result) if result is not None else dest
     if not force and status(name) == "ok":

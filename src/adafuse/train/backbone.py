@@ -38,11 +38,12 @@ from adafuse.config.backbone import BackboneConfig
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.models.codec import encode
-from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap, random_augmentation
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.crops import crop_boxes, input_to_heatmap, random_augmentation
 from adafuse.models.evaluate import PCKhAccumulator, heatmaps_to_image, pckh_hits  # noqa: F401 (re-exported)
 from adafuse.models.simplebaseline import build_network
 from adafuse.io.atomic import write_text_atomic
-from adafuse.train.checkpoint import load, save_atomic
+from adafuse.io.checkpoint import load, save_atomic
 
 BATCH_KEYS = ("images", "joints_2d", "in_image", "occluded", "box")
 LOG_FIELDS = ("epoch", "lr", "train_loss", "steps", "val_pckh_visible", "val_pckh_occluded", "val_pckh_all",

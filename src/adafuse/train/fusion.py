@@ -2,7 +2,7 @@
 fusion with no supervision on the weights (paper Section 4; the official code's stage 2).
 
 With the backbone frozen (the default, BN in eval mode) its heatmaps are fixed, so they are computed once per split
-into a cache (``adafuse.eval.cache``) and the weight net trains from it: an epoch costs fusion forward/backward only.
+into a cache (``adafuse.models.cache``) and the weight net trains from it: an epoch costs fusion forward/backward only.
 With ``finetune_backbone = true`` the backbone (a SimpleBaseline checkpoint) is trained jointly from the images
 (its batch norms stay in eval mode, learning rate ``backbone_lr``), which is much slower; the fine-tuned backbone is
 written to ``out/backbone.pt`` (usable as ``--backbone``).
@@ -42,20 +42,22 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from adafuse.config import config_to_dict, load_config, merge_config
+from adafuse.config import config_to_dict, load_config
 from adafuse.config.train import EvalConfig, FusionTrainConfig
 from adafuse.errors import AdafuseError, ConfigError
-from adafuse.eval.cache import (
+from adafuse.models.cache import (
     GT_NOISY, PRETRAINED, CachedBatch, FrameCache, backbone_predictor, cache_folder, cached_split,
     collate_samples, predict_frames,
 )
-from adafuse.eval.pseudo import apply_affine, gaussian_heatmaps
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.codec import encode
 from adafuse.io.atomic import write_text_atomic
-from adafuse.train.checkpoint import load, save_atomic
+from adafuse.io.checkpoint import load, save_atomic
+from adafuse.fusion import fuse
+from adafuse.fusion.weightnet import CHECKPOINT_KIND, new_weight_net
 
 LOSSES = ("mse", "robust")
 MODES = ("full", "appearance", "geometry")
-CHECKPOINT_KIND = "adafuse-weight-net"
 
 
 # ---- weight net construction / loading ----------------------------------------------------------------------------
@@ -68,37 +70,6 @@ def fusion_config_for(cfg: FusionTrainConfig) -> Any:
         raise ConfigError(f"mode: {cfg.mode!r} is not one of {list(MODES)}")
     wn = replace(cfg.fusion.weightnet, features=MODE_FEATURES[cfg.mode])
     return replace(cfg.fusion, weightnet=wn)
-
-
-def new_weight_net(fusion_config: Any) -> torch.nn.Module:
-    """A fresh ``adafuse.fusion.WeightNet`` sized by ``fusion_config.weightnet`` (its ``features`` say which
-    inputs it uses: "both", "appearance" or "geometry")."""
-    from adafuse.fusion import WeightNet
-
-    return WeightNet(fusion_config.weightnet, fusion_config)
-
-
-def default_fusion_config() -> Any:
-    from adafuse.config.fusion import FusionConfig
-
-    return FusionConfig()
-
-
-def load_weight_net(path: str | Path) -> tuple[torch.nn.Module, Any, dict]:
-    """Load a weight net written by ``adafuse train fusion`` (``weight_net.pt``, ``last.pt`` or ``epoch_*.pt``).
-
-    Returns:
-        (net in eval mode, its ``FusionConfig``, the checkpoint's info: mode, seed, metrics, train config).
-    """
-    ckpt = load(path)
-    if ckpt.get("kind") != CHECKPOINT_KIND:
-        raise AdafuseError(f"{path}: not a weight-net checkpoint of `adafuse train fusion`")
-    fcfg = merge_config(default_fusion_config(), ckpt.get("fusion_config", {}), where=f"{path}:fusion_config")
-    net = new_weight_net(fcfg)
-    net.load_state_dict(ckpt["weight_net"])
-    net.eval()
-    info = {k: ckpt.get(k) for k in ("mode", "seed", "metrics", "train_config", "epoch")}
-    return net, fcfg, info
 
 
 # ---- losses -------------------------------------------------------------------------------------------------------
@@ -141,7 +112,7 @@ def heatmap_mse_loss(fused: Tensor, target_px: Tensor, mask: Tensor, sigma: floa
         () mean over masked (view, joint) of the per-pixel mean squared error.
     """
     h, w = fused.shape[-2:]
-    target = gaussian_heatmaps(target_px, torch.ones_like(target_px[..., 0]), (w, h), sigma)
+    target = encode(target_px, (w, h), sigma)[0]
     peak = fused.flatten(-2).amax(-1).clamp_min(1e-6)[..., None, None]
     per = ((fused / peak - target) ** 2).mean((-1, -2))
     return _masked(per, mask)
@@ -154,9 +125,7 @@ def _masked(per: Tensor, mask: Tensor) -> Tensor:
 
 def fusion_loss(cfg: FusionTrainConfig, batch: CachedBatch, fusion_config: Any, net: torch.nn.Module) -> Tensor:
     """The configured loss of AdaFuse on one cached batch (differentiable in the weight net)."""
-    from adafuse.eval.methods import fuse_batch
-
-    out = fuse_batch("adafuse", batch, fusion_config, net)
+    out = fuse("adafuse", batch.heatmaps, batch.heatmap_cameras, fusion_config, net)
     mask = loss_mask(batch, cfg.min_visible_views)
     tgt = target_points(batch)
     if cfg.loss == "robust":
@@ -285,8 +254,6 @@ def view_subset(batch: CachedBatch, min_views: int, gen: torch.Generator) -> Cac
 def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progress: bool = True) -> dict:
     """The training loop over a frame source (``CacheSource`` or ``FinetuneSource``)."""
     _validate(cfg)
-    import adafuse.eval.methods  # noqa: F401  (fusion + triangulation: fail now, not after the first epoch)
-
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     fusion_config = fusion_config_for(cfg)

@@ -26,10 +26,10 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict
 from adafuse.config.train import CacheConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError, ShapeError
-from adafuse.eval.pseudo import gt_noisy_heatmaps
+from adafuse.models.pseudo import gt_noisy_heatmaps
 from adafuse.geometry.camera import Cameras
 from adafuse.io.atomic import write_text_atomic
-from adafuse.train.checkpoint import save_atomic
+from adafuse.io.checkpoint import save_atomic
 
 CACHE_VERSION = 1
 GT_NOISY = "gt-noisy"

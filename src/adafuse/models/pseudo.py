@@ -21,59 +21,9 @@ from torch import Tensor
 
 from adafuse.config.train import PseudoBackboneConfig
 from adafuse.errors import ShapeError
-
-
-def box_to_heatmap_affine(box: Tensor, size: tuple[int, int], padding: float = 1.25) -> Tensor:
-    """Affine from image pixels to a heatmap covering the person box (squared, padded), cell centres at integers.
-
-    Args:
-        box: (*, 4) x0, y0, x1, y1 image pixels.
-        size: heatmap (width, height) in cells.
-        padding: the square side is ``padding`` times the box's longer side.
-
-    Returns:
-        (*, 3, 3) affine A with ``[u, v, 1] = A [x, y, 1]``.
-    """
-    if box.shape[-1] != 4:
-        raise ShapeError(f"box must have shape (*, 4), got {tuple(box.shape)}")
-    w, h = size
-    cx = (box[..., 0] + box[..., 2]) / 2
-    cy = (box[..., 1] + box[..., 3]) / 2
-    side = torch.maximum(box[..., 2] - box[..., 0], box[..., 3] - box[..., 1]).clamp_min(1.0) * padding
-    sx, sy = w / side, h / side
-    A = torch.zeros(*box.shape[:-1], 3, 3, dtype=box.dtype, device=box.device)
-    A[..., 0, 0] = sx
-    A[..., 1, 1] = sy
-    A[..., 0, 2] = (w - 1) / 2 - sx * cx
-    A[..., 1, 2] = (h - 1) / 2 - sy * cy
-    A[..., 2, 2] = 1
-    return A
-
-
-def apply_affine(A: Tensor, pts: Tensor) -> Tensor:
-    """(*, 3, 3) affine applied to (*, N, 2) points."""
-    return pts @ A[..., :2, :2].transpose(-1, -2) + A[..., :2, 2].unsqueeze(-2)
-
-
-def gaussian_heatmaps(centers: Tensor, amplitude: Tensor, size: tuple[int, int], sigma: float) -> Tensor:
-    """Gaussians of given amplitude at sub-cell centres.
-
-    Args:
-        centers: (*, 2) heatmap pixels (u, v), cell centres at integers.
-        amplitude: (*) peak values (0 = no peak).
-        size: (width, height).
-        sigma: standard deviation in cells.
-
-    Returns:
-        (*, h, w) heatmaps.
-    """
-    w, h = size
-    u = torch.arange(w, dtype=centers.dtype, device=centers.device)
-    v = torch.arange(h, dtype=centers.dtype, device=centers.device)
-    du = (u - centers[..., 0:1]) ** 2  # (*, w)
-    dv = (v - centers[..., 1:2]) ** 2  # (*, h)
-    g = torch.exp(-(dv.unsqueeze(-1) + du.unsqueeze(-2)) / (2 * sigma**2))
-    return g * amplitude[..., None, None]
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.codec import encode
+from adafuse.models.crops import box_affine
 
 
 def _frame_generator(seed: int, frame_key: int) -> torch.Generator:
@@ -122,7 +72,7 @@ def gt_noisy_heatmaps(
         [torch.randn(V, J, 2, generator=_frame_generator(cfg.seed + 1, int(k))) for k in keys.tolist()]
     )  # (B, V, J, 2)
 
-    A = box_to_heatmap_affine(box.float(), size, cfg.padding)
+    A = box_affine(box.float(), size, cfg.padding)
     p = apply_affine(A, joints_2d.float())  # (B, V, J, 2)
     occ = occluded.bool() & in_image.bool()
     vis = in_image.bool() & ~occ
@@ -142,6 +92,6 @@ def gt_noisy_heatmaps(
 
     main_center = torch.where(occ.unsqueeze(-1), p_occ, p_vis)
     main_amp = torch.where(occ, amp_occ, torch.where(vis, amp_vis, torch.zeros_like(amp_vis)))
-    hm = gaussian_heatmaps(main_center, main_amp, size, cfg.sigma)
-    weak = gaussian_heatmaps(p, torch.where(occ, amp_true, torch.zeros_like(amp_true)), size, cfg.sigma)
+    hm = encode(main_center, size, cfg.sigma)[0] * main_amp[..., None, None]
+    weak = encode(p, size, cfg.sigma)[0] * torch.where(occ, amp_true, torch.zeros_like(amp_true))[..., None, None]
     return torch.maximum(hm, weak), A

@@ -6,8 +6,8 @@ import torch
 
 from adafuse.config.train import CacheConfig, PseudoBackboneConfig
 from adafuse.errors import AdafuseError
-from adafuse.eval.cache import build_cache, load_cache, pseudo_predictor
-from adafuse.eval.pseudo import gt_noisy_heatmaps
+from adafuse.models.cache import build_cache, load_cache, pseudo_predictor
+from adafuse.models.pseudo import gt_noisy_heatmaps
 from adafuse.eval.synthetic import make_samples
 
 META = {"backbone": "gt-noisy", "data": "synthetic", "split": "val"}
@@ -100,9 +100,9 @@ def test_unfinished_cache_is_an_error(tmp_path):
 def test_the_flip_test_setting_identifies_a_checkpoint_cache(tmp_path):
     from adafuse.config.backbone import BackboneConfig, ModelConfig
     from adafuse.config.base import config_to_dict
-    from adafuse.eval.cache import cache_folder, make_predictor
+    from adafuse.models.cache import cache_folder, make_predictor
     from adafuse.models.simplebaseline import build_network
-    from adafuse.train.checkpoint import save_atomic
+    from adafuse.io.checkpoint import save_atomic
 
     cfg = BackboneConfig(model=ModelConfig(depth=18, width=8, deconv_channels=16), input_size=(64, 64),
                          heatmap_size=(16, 16))

@@ -3,7 +3,8 @@ import zipfile
 import pytest
 
 from adafuse.errors import AdafuseError
-from adafuse.infer import demo_data
+from adafuse.models import demo_data
+from adafuse.infer import sources
 
 
 def fake_wheel(path, requirement):
@@ -54,9 +55,9 @@ def test_unknown_part(tmp_path):
 def test_demo_inputs(tmp_path, monkeypatch):
     monkeypatch.setattr(demo_data, "_download", lambda req, dest: (dest.mkdir(parents=True), fake_wheel(dest / "p.whl", req))[1])
     with pytest.raises(AdafuseError, match="adafuse models fetch pose2sim-demo"):
-        demo_data.demo_inputs(tmp_path / "out", root=tmp_path / "pose2sim-demo")
+        sources.demo_inputs(tmp_path / "out", root=tmp_path / "pose2sim-demo")
     root = demo_data.fetch_pose2sim_demo(tmp_path, log=lambda m: None)
-    k = demo_data.demo_inputs(tmp_path / "out", "keypoints", root)
+    k = sources.demo_inputs(tmp_path / "out", "keypoints", root)
     assert list(k.keypoints) == [root / "pose"] and len(k.videos) == 4
-    v = demo_data.demo_inputs(tmp_path / "out", "videos", root)
+    v = sources.demo_inputs(tmp_path / "out", "videos", root)
     assert not v.keypoints and len(v.videos) == 4

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Sequence
 
 from adafuse.errors import AdafuseError
+from adafuse.io.paths import cache_dir
 
 NAME = "pose2sim-demo"
 # part -> (pinned requirement, {member prefix inside the wheel: destination folder})
@@ -44,13 +45,7 @@ CAMERAS = ("cam01", "cam02", "cam03", "cam04")
 
 def default_dir() -> Path:
     """``<model cache>/pose2sim-demo`` (``$ADAFUSE_CACHE`` or ``~/.cache/adafuse/models``)."""
-    try:
-        from adafuse.models.store import cache_dir
-    except ImportError:
-        base = Path(os.environ.get("ADAFUSE_CACHE", Path.home() / ".cache" / "adafuse" / "models"))
-    else:
-        base = cache_dir()
-    return base / NAME
+    return cache_dir() / NAME
 
 
 def demo_paths(root: str | Path | None = None) -> dict[str, Path | list[Path]]:
@@ -155,23 +150,3 @@ def fetch_pose2sim_demo(cache_dir: str | Path | None = None, parts: Sequence[str
         "Pose2Sim demo data (Pose2Sim is BSD-3-Clause, David Pagnon), fetched from PyPI by adafuse:\n"
         + "\n".join(sources) + "\n")
     return root
-
-
-def demo_inputs(out: str | Path, mode: str = "keypoints", root: str | Path | None = None):
-    """``InferenceInputs`` for the fetched demo: ``mode`` ``"keypoints"`` (OpenPose JSON, videos as overlay
-    background) or ``"videos"`` (the pretrained backbone on the videos). Use with ``InferConfig(fps=60.0, ...)``.
-
-    Raises ``AdafuseError`` naming the fetch command when the demo is not there.
-    """
-    from adafuse.infer.pipeline import InferenceInputs
-
-    p = demo_paths(root)
-    need = ["keypoints"] if mode == "keypoints" else ["videos"] if mode == "videos" else None
-    if need is None:
-        raise AdafuseError(f"mode must be 'keypoints' or 'videos', got {mode!r}")
-    if not (_present(Path(p["root"]), need[0]) and Path(p["calib"]).is_file()):
-        raise AdafuseError(f"the Pose2Sim demo is not in {p['root']}: run `adafuse models fetch pose2sim-demo`")
-    videos = [v for v in p["videos"] if Path(v).is_file()]
-    if mode == "keypoints":
-        return InferenceInputs(p["calib"], out, keypoints=[p["pose"]], videos=videos if len(videos) == 4 else ())
-    return InferenceInputs(p["calib"], out, videos=videos)

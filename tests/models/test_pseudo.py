@@ -3,7 +3,9 @@ import torch
 
 from adafuse.config.train import PseudoBackboneConfig
 from adafuse.errors import ShapeError
-from adafuse.eval.pseudo import apply_affine, box_to_heatmap_affine, gt_noisy_heatmaps
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.crops import box_affine
+from adafuse.models.pseudo import gt_noisy_heatmaps
 
 from adafuse.eval.synthetic import make_samples
 
@@ -22,12 +24,12 @@ def _argmax_uv(hm):
 
 def test_affine_maps_box_into_heatmap():
     box = torch.tensor([[10.0, 20.0, 110.0, 220.0]])
-    A = box_to_heatmap_affine(box, (64, 48), padding=1.0)
+    A = box_affine(box, (64, 48), padding=1.0)
     c = apply_affine(A, torch.tensor([[[60.0, 120.0]]]))
     assert c[0, 0].tolist() == pytest.approx([31.5, 23.5])
     # the longer side (200 px) spans the heatmap height exactly with padding 1
     top = apply_affine(A, torch.tensor([[[60.0, 20.0 - 0.0]]]))
-    assert top[0, 0, 1].item() == pytest.approx(23.5 - 100 * 48 / 200)
+    assert top[0, 0, 1].item() == pytest.approx(23.5 - 100 * 48 / 200, abs=1e-5)  # float32
 
 
 def test_visible_peaks_at_truth_occluded_displaced_outside_empty():

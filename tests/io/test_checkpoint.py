@@ -3,7 +3,7 @@ import os
 import pytest
 import torch
 
-from adafuse.train.checkpoint import load, save_atomic
+from adafuse.io.checkpoint import load, save_atomic
 
 
 def test_round_trip_and_nested_folders(tmp_path):

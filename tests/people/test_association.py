@@ -159,6 +159,6 @@ def test_ghosts_that_agree_by_chance_but_have_no_persons_size_are_dropped():
         X = X - X[0] + C[v] + 1.5 * ahead[v]
         xy = cams[v].project(torch.from_numpy(X)).numpy()
         cands.append(np.concatenate([xy, np.ones((15, 1))], -1)[None])
-    loose = Associator(cams, reject_px=500, max_spread_m=None)(cands)
+    loose = Associator(cams, reject_px=500, max_extent_m=None)(cands)
     assert loose and max(p.n_views for p in loose) >= 3  # without the size check they form a person
     assert Associator(cams, reject_px=500)(cands) == []

@@ -24,6 +24,36 @@ class FilterConfig:
 
 
 @dataclass(frozen=True)
+class PeopleConfig:
+    """Several people (``adafuse.people``): association across views, tracking across frames, who is kept.
+
+    count: ``"1"`` (one subject, the default), a number N (the N best people by ``select``) or ``"auto"`` (every
+        person seen consistently: present in at least ``min_frames`` frames and ``min_fraction`` of the trial).
+    select: who is kept when fewer people are asked for than are seen: ``auto`` (the rule of
+        ``adafuse.people.select``: the person seen in the most camera-frames, never a static bystander over a
+        moving subject that is reasonably well seen), ``views`` (most camera-frames), ``largest`` (mean 2D size),
+        ``moving`` (most root motion), or a track ID (``"0"``, ``"1"``, ... as a previous run's summary lists them).
+    max_px: largest mean symmetric epipolar distance (pixels) of two views of one person; None: 3 % of the mean
+        image width.
+    reject_px: largest median reprojection error (pixels) of a view of a person; None: twice ``max_px``.
+    min_views: a person must be seen by this many cameras in a frame to be placed in 3D there.
+    track_max_distance: metres between a person and a track's constant-velocity prediction one frame on.
+    track_max_missed: a person hidden for up to this many frames keeps the ID.
+    min_frames, min_fraction: with ``count = "auto"``, an ID present in fewer frames is not reconstructed.
+    """
+
+    count: str = "1"
+    select: str = "auto"
+    max_px: float | None = None
+    reject_px: float | None = None
+    min_views: int = 2
+    track_max_distance: float = 0.5
+    track_max_missed: int = 10
+    min_frames: int = 10
+    min_fraction: float = 0.1
+
+
+@dataclass(frozen=True)
 class InferConfig:
     """Settings of one inference run.
 
@@ -33,9 +63,10 @@ class InferConfig:
         named as it names them) or ``occlusion_person`` (mapped to the paper's 15 joints first).
     skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
         HALPE_26, COCO_17, BLAZEPOSE, OCCLUSION_PERSON).
-    person: how one person is chosen per view when several are detected: ``multiview`` (the combination across
-        views that triangulates with the lowest reprojection error, as Pose2Sim associates), ``largest``,
-        ``confident`` or ``previous`` (closest to the projection of the previous frame's 3D pose).
+    person: how one person is chosen per view when several are detected (keypoints mode): ``multiview`` (every
+        person is found by multi-view association and tracked, then ``people`` says who is kept: see
+        ``PeopleConfig``), ``largest``, ``confident`` or ``previous`` (per view, closest to the projection of the
+        previous frame's 3D pose; one person only). Video mode chooses per frame by multi-view association.
     association_max_px: in ``multiview``, a view whose chosen person reprojects worse than this (median over
         joints) is left out of that frame.
     min_confidence: detections below it are treated as missing (Pose2Sim: 0.3).
@@ -84,8 +115,10 @@ class InferConfig:
     device: str = "cpu"
     seed: int = 0
     filter: FilterConfig = field(default_factory=FilterConfig)
+    people: PeopleConfig = field(default_factory=PeopleConfig)
 
 
 METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
 PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
 JOINT_SETS = ("input", "occlusion_person")
+PERSON_RULES = ("auto", "views", "largest", "moving")

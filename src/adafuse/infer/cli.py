@@ -6,6 +6,8 @@ Examples::
     adafuse infer --calib Calib.qca.txt --keypoints pose/cam01_json pose/cam02_json ... --out out --fps 60
     # a folder with one sub-folder per camera works too, and --filter butterworth smooths as Pose2Sim does
     adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --filter butterworth
+    # several people: every person seen consistently, one joints3d_person<ID>.trc / .c3d each
+    adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --people auto
     # videos with the pretrained backbone
     adafuse infer --calib calib.toml --videos cam01.mp4 cam02.mp4 cam03.mp4 cam04.mp4 --out out
 """
@@ -37,7 +39,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")
     parser.add_argument("--joints", choices=JOINT_SETS, help="joints reconstructed from keypoints: input (every "
                         "keypoint of the input skeleton, default) or occlusion_person (the paper's 15)")
-    parser.add_argument("--person", choices=PERSON_SELECTIONS, help="person selection when several are detected")
+    parser.add_argument("--person", choices=PERSON_SELECTIONS, help="how people are found when a camera sees several: "
+                        "multiview (default: association across views and tracking; see --people) or a per-view rule "
+                        "(largest, confident, previous; one person)")
+    parser.add_argument("--people", metavar="N|auto", help="people to reconstruct: 1 (default: the subject), N (the N "
+                        "best by --person-select) or auto (every person seen consistently); one TRC/C3D per person")
+    parser.add_argument("--person-select", dest="person_select", metavar="RULE",
+                        help="who is kept when fewer are asked for than seen: auto (default: most camera-frames, "
+                        "never a static bystander over a moving subject), views, largest, moving, or an ID")
     parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
     parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
     parser.add_argument("--frames", nargs=2, type=int, metavar=("FIRST", "LAST"), help="frame range, inclusive")

@@ -74,6 +74,9 @@ def format_summary(summary: dict[str, Any]) -> str:
         extra = (f"              {f(c.get('mean_px_to_input'))} / {f(c.get('median_px_to_input'))}"
                  if has_input else "")
         lines.append(f"{name:<12}            {f(c['mean_px'])} / {f(c['median_px'])}{extra}      {c['joints_used']:>8}")
+    ppl = summary.get("people")
+    if ppl:
+        lines.append(f"people: {ppl['seen']} seen, kept {ppl['kept']} ({ppl['reason']})")
     lines.append("cameras used per joint: " + ", ".join(
         f"{n} {'-' if j['mean_cameras'] is None else format(j['mean_cameras'], '.2f')}" for n, j in summary["joints"].items()))
     return "\n".join(lines)
@@ -89,7 +92,8 @@ def _colors(n: int) -> list[tuple[int, int, int]]:
 
 
 def draw_overlay(image: np.ndarray, projected: np.ndarray, detected: np.ndarray | None, label: str,
-                 bones: Sequence[tuple[int, int]]) -> np.ndarray:
+                 bones: Sequence[tuple[int, int]], color: tuple[int, int, int] | None = None,
+                 label_row: int = 0) -> np.ndarray:
     """Draw the reprojected skeleton (lines) and the 2D joints that were triangulated (circles) on an RGB image.
 
     Args:
@@ -98,12 +102,14 @@ def draw_overlay(image: np.ndarray, projected: np.ndarray, detected: np.ndarray 
         detected: (J, 2) 2D joints (NaN = missing) or None.
         label: text written in the corner.
         bones: (a, b) joint index pairs to draw (``adafuse.data.joints.skeleton_bones``).
+        color: one RGB colour for the whole skeleton (a person's ID colour); None: one colour per bone.
+        label_row: text line of the label (several people on one image).
     """
     import cv2
 
     img = np.ascontiguousarray(image.copy())
     scale = max(1, int(round(max(img.shape[:2]) / 800)))
-    colors = _colors(len(bones))
+    colors = _colors(len(bones)) if color is None else [color] * len(bones)
     for (a, b), col in zip(bones, colors):
         pa, pb = projected[a], projected[b]
         if np.isfinite(pa).all() and np.isfinite(pb).all():
@@ -113,8 +119,8 @@ def draw_overlay(image: np.ndarray, projected: np.ndarray, detected: np.ndarray 
         for p in detected:
             if np.isfinite(p).all():
                 cv2.circle(img, tuple(int(round(x)) for x in p), 4 * scale, (255, 255, 255), scale, cv2.LINE_AA)
-    cv2.putText(img, label, (10 * scale, 30 * scale), cv2.FONT_HERSHEY_SIMPLEX, 0.8 * scale, (255, 255, 0), 2 * scale,
-                cv2.LINE_AA)
+    cv2.putText(img, label, (10 * scale, (30 + 30 * label_row) * scale), cv2.FONT_HERSHEY_SIMPLEX, 0.8 * scale,
+                color or (255, 255, 0), 2 * scale, cv2.LINE_AA)
     return img
 
 
@@ -176,9 +182,68 @@ def plot_3d(path: Path, joints: np.ndarray, centers: np.ndarray | None, names: S
 # ---- the run -----------------------------------------------------------------------------------------------------
 
 
+def person_colors(n: int) -> list[tuple[int, int, int]]:
+    """An RGB colour per person (by position in the kept IDs), far apart in hue."""
+    return [tuple(int(255 * c) for c in __import__("colorsys").hsv_to_rgb((0.61803 * i) % 1.0, 0.85, 1.0))
+            for i in range(n)]
+
+
+def write_people_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferConfig,
+                         reader: FrameReader | None) -> dict[str, str]:
+    """Several people: JSON and NPZ with a person axis, one TRC and C3D per person, overlays coloured by ID and
+    one 3D plot of everyone; returns name -> path."""
+    people, ids = result.people, result.person_ids
+    paths: dict[str, str] = {}
+    names = [export.MARKER_NAMES.get(n, n) for n in result.joint_names]
+    first = result.frames[0] if result.frames else 0
+    stack = lambda key: np.stack([getattr(r, key) for r in people], 1)  # noqa: E731  (T, P, ...)
+    joints = stack("joints")
+    err = np.stack([np.where(r.used, r.reprojection_error, np.nan) for r in people], 1)
+    frames = []
+    for t, n in enumerate(result.frames):
+        frames.append({"frame": int(n), "joints": joints[t], "n_views": stack("n_views")[t], "valid": stack("valid")[t],
+                       "reprojection_error_px": err[t]})
+    doc = {"joint_names": list(result.joint_names), "units": "m", "fps": float(result.fps),
+           "person_ids": [int(i) for i in ids], "camera_names": result.camera_names, "method": result.method,
+           "world_up": cfg.world_up, "filtered": cfg.filter.type != "none",
+           "axes": "frames[t].joints: (people, joints, 3)", "frames": frames}
+    paths["json"] = str(export.write_json(out / "joints3d.json", doc, indent=None))
+    arrays = dict(
+        joints=joints, joints_raw=stack("joints_raw"), valid=stack("valid"), n_views=stack("n_views"),
+        used=stack("used"), joints_2d=stack("joints_2d"), confidence=stack("confidence"),
+        reprojection_error=stack("reprojection_error"), person_ids=np.asarray(ids), frames=np.asarray(result.frames),
+        camera_names=np.asarray(result.camera_names), joint_names=np.asarray(result.joint_names),
+        fps=np.asarray(result.fps),
+    )
+    if result.detections is not None:
+        arrays["detections"] = stack("detections")
+        arrays["reprojection_error_input"] = stack("reprojection_error_input")
+    paths["npz"] = str(export.write_npz(out / "joints3d.npz", **arrays))
+    up = "y" if cfg.world_up == "z" else "z"
+    for i, r in zip(ids, people):
+        paths[f"trc_person{i}"] = str(export.write_trc(out / f"joints3d_person{i}.trc", r.joints, names, r.fps, first,
+                                                       up=up))
+        paths[f"c3d_person{i}"] = str(export.write_c3d(out / f"joints3d_person{i}.c3d", r.joints, names, r.fps,
+                                                       max(first, 0) + 1, up="z"))
+    J = len(result.joint_names)
+    bones = skeleton_bones(result.joint_names)
+    if cfg.plot:
+        everyone = joints.reshape(len(result.frames), -1, 3)
+        all_bones = [(a + k * J, b + k * J) for k in range(len(ids)) for a, b in bones]
+        paths["plot3d"] = str(plot_3d(out / "plot3d.png", everyone, cams.centers().double().numpy(),
+                                      result.camera_names, f"adafuse {result.method}: {len(ids)} people, "
+                                      f"{len(result.frames)} frames", all_bones))
+    if cfg.overlays > 0 or cfg.overlay_video:
+        paths.update(_write_overlays(result, out / "overlays", cams, cfg, reader, people, ids))
+    return paths
+
+
 def write_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferConfig,
                   reader: FrameReader | None) -> dict[str, str]:
-    """Write JSON, NPZ, TRC, C3D, overlays and the 3D plot; returns name -> path."""
+    """Write JSON, NPZ, TRC, C3D, overlays and the 3D plot; returns name -> path (``write_people_outputs`` when
+    several people were reconstructed)."""
+    if result.people:
+        return write_people_outputs(result, out, cams, cfg, reader)
     paths: dict[str, str] = {}
     names = [export.MARKER_NAMES.get(n, n) for n in result.joint_names]
     first = result.frames[0] if result.frames else 0
@@ -216,20 +281,25 @@ def write_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferC
 
 
 def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: InferConfig,
-                    reader: FrameReader | None) -> dict[str, str]:
+                    reader: FrameReader | None, people: Sequence[InferenceResult] = (),
+                    ids: Sequence[int] = ()) -> dict[str, str]:
+    """Overlay images (and videos): the reprojected skeleton of ``result``, or of each of ``people`` in its ID's
+    colour."""
     import cv2
 
     folder.mkdir(parents=True, exist_ok=True)
     T, V = len(result.frames), len(result.camera_names)
-    proj = cams.to(dtype=torch.float64).project(
-        torch.from_numpy(result.joints).unsqueeze(1).expand(T, V, -1, 3)).numpy()  # (T, V, J, 2)
-    shown = result.detections[..., :2] if result.detections is not None else result.joints_2d
+    group = list(people) or [result]
+    colors: list[tuple[int, int, int] | None] = list(person_colors(len(group))) if people else [None]
+    cams64 = cams.to(dtype=torch.float64)
+    projs = [cams64.project(torch.from_numpy(r.joints).unsqueeze(1).expand(T, V, -1, 3)).numpy() for r in group]
+    showns = [r.detections[..., :2] if r.detections is not None else r.joints_2d for r in group]
+    errs = [np.where(r.used, r.reprojection_error, np.nan) for r in group]
     sizes = cams.size.long().tolist()
     picks = set(np.linspace(0, T - 1, min(cfg.overlays, T)).round().astype(int).tolist()) if cfg.overlays > 0 else set()
     todo = range(T) if cfg.overlay_video else sorted(picks)
     writers: dict[int, Any] = {}
     paths: dict[str, str] = {}
-    err = np.where(result.used, result.reprojection_error, np.nan)
     bones = skeleton_bones(result.joint_names)
     for t in todo:
         imgs = reader.read(result.indices[t]) if reader is not None else [None] * V
@@ -238,10 +308,13 @@ def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: I
             if img is None:
                 w, h = sizes[v]
                 img = np.full((h, w, 3), 40, np.uint8)
-            e = err[t, v]
-            e = float(np.nanmean(e)) if np.isfinite(e).any() else float("nan")
-            label = f"{result.camera_names[v]} frame {result.frames[t]} err {e:.1f}px"
-            drawn = draw_overlay(img, proj[t, v], shown[t, v], label, bones)
+            drawn = img
+            for k, r in enumerate(group):
+                e = errs[k][t, v]
+                e = float(np.nanmean(e)) if np.isfinite(e).any() else float("nan")
+                who = f"person {ids[k]} " if people else ""
+                label = f"{result.camera_names[v]} frame {result.frames[t]} {who}err {e:.1f}px"
+                drawn = draw_overlay(drawn, projs[k][t, v], showns[k][t, v], label, bones, colors[k], k)
             bgr = cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)
             if t in picks:
                 p = folder / f"{result.camera_names[v]}_{result.frames[t]:06d}.jpg"

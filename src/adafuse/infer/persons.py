@@ -4,12 +4,16 @@
   at once for a whole batch of frames (batched RANSAC per joint: a view that is an outlier for most of its joints
   shows another person or a bad detection and is left out of that frame); with several detections in a view, one
   per view is chosen by multi-view association (``adafuse.infer.association``) or by a per-view rule;
+- several people (``track_people``): every person of every frame found by multi-view association, tracked across
+  frames and ranked (``adafuse.people``); the kept people's detections go to the engine together;
 - video / image mode: boxes from the person detector (``detect_boxes``) or from the previous 3D pose projected into
   each view (``boxes_from_projection``).
 """
 
 from __future__ import annotations
 
+import time
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -23,6 +27,9 @@ from adafuse.geometry.triangulation import triangulate_ransac
 from adafuse.infer.association import associate_multiview
 from adafuse.io import keypoints as kpio
 from adafuse.models.detector import detections_to_candidates
+from adafuse.people.association import Associator
+from adafuse.people.select import SubjectChoice, select_subject
+from adafuse.people.tracking import Tracks, root_positions, track
 
 
 def _masked(c: np.ndarray, min_confidence: float) -> np.ndarray:
@@ -184,3 +191,119 @@ def detect_boxes(detector: Any, cams: Cameras, images: np.ndarray, ok_views: Seq
         if p is not None and dets[v] is not None:
             out[v] = torch.from_numpy(dets[v].boxes[p]).float()
     return out
+
+
+# ---- several people (keypoints mode) --------------------------------------------------------------------------------
+
+@dataclass
+class PeoplePlan:
+    """Who is reconstructed, for the whole trial: every person found, tracked, and the ones kept.
+
+    Attributes:
+        ids: the kept track IDs, best first by the selection rule (the first is the subject).
+        detections: (T, P, V, K, 3) each kept person's detections (NaN, confidence 0 where not seen).
+        tracks: the IDs of every frame's people.
+        choice: the selection rule's figures and ranking of every ID.
+        n_views: T arrays (P_t,) cameras that saw each person of frame t.
+        notes: (t, view, what) with ``what`` ``"none"`` (nobody detected in that view) or ``"not seen"`` (the
+            first kept person is not among that view's detections).
+        seconds_association: time spent associating (the whole trial).
+    """
+
+    ids: list[int]
+    detections: np.ndarray
+    tracks: Tracks
+    choice: SubjectChoice
+    n_views: list[np.ndarray]
+    notes: list[tuple[int, int, str]]
+    seconds_association: float
+
+    def summary(self) -> dict[str, Any]:
+        """Per ID: frames present, runs of frames, ID changes; which were kept and why (summary.json)."""
+        seg = self.tracks.segments()
+        present = self.tracks.frames_present()
+        c = self.choice
+        return {
+            "seen": int(self.tracks.n_ids), "kept": [int(i) for i in self.ids], "rule": c.rule, "reason": c.reason,
+            "ids": {str(i): {"frames_present": int(present[i]), "segments": [list(r) for r in seg[i]],
+                             "camera_frames": int(c.camera_frames[i]), "motion_m": round(float(c.motion[i]), 3),
+                             "static": bool(c.static[i]),
+                             "mean_size_px": None if not np.isfinite(c.size[i]) else round(float(c.size[i]), 1)}
+                    for i in range(self.tracks.n_ids)},
+            "association_ms_per_frame": round(1000 * self.seconds_association / max(self.tracks.n_frames, 1), 3),
+        }
+
+
+def several_people(candidates: Sequence[Sequence[np.ndarray]]) -> bool:
+    """True when some view of some frame holds more than one detection (T lists of V arrays (P, K, 3))."""
+    return any(c.shape[0] > 1 for frame in candidates for c in frame)
+
+
+def track_people(cams: Cameras, candidates: Sequence[Sequence[np.ndarray]], cfg: InferConfig) -> PeoplePlan:
+    """Find every person of every frame (``adafuse.people``), track them, and choose who is kept.
+
+    Args:
+        cams: (V,) image cameras.
+        candidates: T lists of V arrays (P, K, 3) (x, y, confidence in image pixels; P may be 0).
+        cfg: ``min_confidence`` and ``people`` (``PeopleConfig``).
+
+    Returns:
+        ``PeoplePlan``.
+    """
+    pc = cfg.people
+    assoc = Associator(cams, min_confidence=cfg.min_confidence, max_px=pc.max_px, reject_px=pc.reject_px,
+                       min_views=pc.min_views)
+    T, V = len(candidates), len(cams)
+    K = next((c.shape[1] for frame in candidates for c in frame if c.ndim == 3 and c.shape[0]), 0)
+    masked, found, roots, n_views, sizes = [], [], [], [], []
+    t0 = time.perf_counter()
+    for frame in candidates:
+        cand = [_masked(c, cfg.min_confidence) for c in frame]
+        ppl = assoc(cand)
+        masked.append(cand)
+        found.append(ppl)
+        roots.append(root_positions(np.stack([p.joints for p in ppl]), root=None) if ppl else np.zeros((0, 3)))
+        n_views.append(np.array([p.n_views for p in ppl], np.int64))
+        sz = []
+        for p in ppl:
+            d = [_diagonal(cand[v][i]) for v, i in enumerate(p.indices) if i >= 0]
+            sz.append(float(np.nanmean(d)) if np.isfinite(d).any() else np.nan)
+        sizes.append(np.array(sz))
+    seconds = time.perf_counter() - t0
+    tracks = track(roots, max_distance=pc.track_max_distance, max_missed=pc.track_max_missed)
+    choice = select_subject(tracks, n_views, roots, sizes, rule=pc.select)
+    if pc.count == "auto":
+        need = max(pc.min_frames, int(np.ceil(pc.min_fraction * T)))
+        present = tracks.frames_present()
+        ids = [int(i) for i in choice.order if present[i] >= need]  # the subject first
+        if not ids and choice.id is not None:
+            ids = [choice.id]
+    else:
+        ids = [int(i) for i in choice.order[: int(pc.count)]]
+    table = tracks.table()
+    out = np.full((T, len(ids), V, K, 3), np.nan)
+    out[..., 2] = 0.0
+    notes: list[tuple[int, int, str]] = []
+    for t in range(T):
+        for k, i in enumerate(ids):
+            q = table[t, i]
+            if q < 0:
+                continue
+            for v, c in enumerate(found[t][q].indices):
+                if c >= 0:
+                    out[t, k, v] = masked[t][v][c]
+        for v in range(V):
+            if masked[t][v].shape[0] == 0:
+                notes.append((t, v, "none"))
+            elif ids and not (out[t, 0, v, :, 2] > 0).any():
+                notes.append((t, v, "not seen"))
+    return PeoplePlan(ids, out, tracks, choice, n_views, notes, seconds)
+
+
+def _diagonal(det: np.ndarray) -> float:
+    """2D box diagonal (pixels) of one detection (K, 3) (NaN when fewer than two keypoints)."""
+    ok = np.isfinite(det[:, :2]).all(-1) & (det[:, 2] > 0)
+    if ok.sum() < 2:
+        return float("nan")
+    xy = det[ok, :2]
+    return float(np.linalg.norm(xy.max(0) - xy.min(0)))

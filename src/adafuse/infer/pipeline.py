@@ -5,15 +5,20 @@ each:
 
 1. sources (``adafuse.infer.sources``): cameras from the calibration file, matched to the inputs by name or camera
    number; 2D keypoint files (OpenPose JSON, NumPy) or synchronised videos / image folders;
-2. persons (``adafuse.infer.persons``): one person per view and frame: the keypoints' detections (checked
-   against the other views), or boxes from the person detector / the previous 3D pose for the image backbone;
+2. persons (``adafuse.infer.persons``): with several detections in a view, every person of every frame is found
+   by multi-view association, tracked across frames and ranked (``adafuse.people``), and the kept ones
+   (``InferConfig.people``: one subject by default, N, or every person seen consistently) go on together; with
+   one detection per view, that detection checked against the other views; in video / image mode, boxes from the
+   person detector / the previous 3D pose for the image backbone;
 3. heatmaps: every input is a backbone (``Backbone.from_frames``): ``KeypointHeatmaps`` renders 2D detections
    as Gaussians (peak = confidence), BlazePose runs on the images; one frame loop for all of them;
 4. the reconstruction engine (``adafuse.engine.reconstruct``): fusion, 2D joints back to the image, view
-   weights, triangulation: the same code ``adafuse evaluate`` measures;
+   weights, triangulation: the same code ``adafuse evaluate`` measures; several people go through it in one
+   batch (frames x people), each with its own detections only;
 5. optional gap interpolation and temporal filter (``adafuse.infer.filter``); summary and outputs
    (``adafuse.infer.outputs``): ``joints3d.json``, ``joints3d.npz``, ``joints3d.trc`` (OpenSim, Y-up),
-   ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``.
+   ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``; with ``people`` other than ``"1"``, a person
+   axis in the JSON / NPZ and one ``joints3d_person<ID>.trc`` / ``.c3d`` per person.
 
 Every keypoint of the input's skeleton is reconstructed (``InferConfig.joints = "input"``) and named as the
 skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
@@ -36,7 +41,7 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig
+from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_RULES, PERSON_SELECTIONS, InferConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.engine import Reconstruction, reconstruct
 from adafuse.errors import AdafuseError
@@ -77,6 +82,8 @@ class InferenceResult:
         summary: the summary dict written to summary.json.
         outputs: output name -> path.
         messages: what could not be used, one line each.
+        person_ids: the track IDs of ``people`` (empty when one person was reconstructed the single-person way).
+        people: one ``InferenceResult`` per kept person (this one's arrays are the first person's).
     """
 
     joints: np.ndarray
@@ -98,6 +105,8 @@ class InferenceResult:
     summary: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
+    person_ids: list[int] = field(default_factory=list)
+    people: list["InferenceResult"] = field(default_factory=list)
 
 
 # ---- settings -----------------------------------------------------------------------------------------------------
@@ -118,6 +127,18 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
+    pc = cfg.people
+    if not (pc.count == "auto" or (str(pc.count).isdigit() and int(pc.count) >= 1)):
+        raise AdafuseError(f"people must be a number >= 1 or 'auto', got {pc.count!r}")
+    if pc.select not in PERSON_RULES and not str(pc.select).isdigit():
+        raise AdafuseError(f"person selection rule must be one of {list(PERSON_RULES)} or a person ID, got "
+                           f"{pc.select!r}")
+    if pc.count != "1" and cfg.person != "multiview":
+        raise AdafuseError(f"people {pc.count!r} needs person selection 'multiview' (got {cfg.person!r}): the "
+                           "per-view rules follow one person")
+    if pc.min_views < 2 or pc.track_max_distance <= 0 or pc.track_max_missed < 0:
+        raise AdafuseError(f"people: need min_views >= 2, track_max_distance > 0, track_max_missed >= 0; got "
+                           f"{pc.min_views}, {pc.track_max_distance}, {pc.track_max_missed}")
 
 
 def load_weight_net(path: str | Path | None, device: str = "cpu") -> tuple[Any, FusionConfig] | None:
@@ -236,16 +257,20 @@ class Results:
         if self.detections is not None:
             self.detections[..., 2] = 0
 
-    def store(self, s: int, e: int, r: Reconstruction) -> None:
-        self.points[s:e] = r.points.cpu().numpy()
-        self.valid[s:e] = r.valid.cpu().numpy()
-        self.n_views[s:e] = r.n_views.cpu().numpy()
-        self.used[s:e] = r.used.cpu().numpy()
-        self.joints_2d[s:e] = r.joints_2d.cpu().numpy()
-        self.confidence[s:e] = r.confidence.double().cpu().numpy()
-        self.reprojection_error[s:e] = r.reprojection_error.cpu().numpy()
+    def store(self, s: int, e: int, r: Reconstruction, rows: slice = slice(None)) -> None:
+        """Frames s..e-1 from the engine's batch rows ``rows`` (all of them, or one person's of frames x people)."""
+        def np_(x: torch.Tensor) -> np.ndarray:
+            return x[rows].cpu().numpy()
+
+        self.points[s:e] = np_(r.points)
+        self.valid[s:e] = np_(r.valid)
+        self.n_views[s:e] = np_(r.n_views)
+        self.used[s:e] = np_(r.used)
+        self.joints_2d[s:e] = np_(r.joints_2d)
+        self.confidence[s:e] = np_(r.confidence.double())
+        self.reprojection_error[s:e] = np_(r.reprojection_error)
         if r.reprojection_error_input is not None and self.error_input is not None:
-            self.error_input[s:e] = r.reprojection_error_input.cpu().numpy()
+            self.error_input[s:e] = np_(r.reprojection_error_input)
 
 
 class Engine:
@@ -265,8 +290,51 @@ class Engine:
                            self.config, view_mask.to(d), None if detections is None else detections.to(d))
 
 
+def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, say: Callable, bar: Any
+                    ) -> tuple[list[Results], persons.PeoplePlan]:
+    """Keypoints mode, several people: every person found and tracked over the trial first (``track_people``),
+    then the kept people's detections -> ``KeypointHeatmaps`` -> engine, in batches of frames x people."""
+    seq = run.seq
+    assert seq is not None
+    V, T, J = len(run.names), len(run.indices), len(run.joint_names)
+    cand = [[seq.per_view[v][i] for v in range(V)] for i in run.indices]
+    plan = persons.track_people(run.cams, cand, cfg)
+    c = plan.choice
+    say(f"{plan.tracks.n_ids} people seen (association {plan.summary()['association_ms_per_frame']:.1f} ms per "
+        f"frame); " + (f"kept {len(plan.ids)}: IDs {plan.ids}" if cfg.people.count != "1" else f"kept {c.reason}")
+        + (f" (rule {c.rule})" if cfg.people.count != "1" and plan.ids else ""))
+    for t, v, what in plan.notes:
+        warn(v, "no person detected" if what == "none" else "the kept person is not among its detections", t)
+    P = len(plan.ids)
+    out = [Results(T, V, J, True) for _ in range(P)]
+    if P == 0:
+        bar.update(T)
+        return out, plan
+    backbone = KeypointHeatmaps(run.joint_names, cfg.heatmap_size, cfg.sigma, cfg.box_padding)
+    sizes = run.cams.size.float()
+    step = max(1, cfg.batch_size // P) if P <= cfg.batch_size else 1
+    for s in range(0, T, step):
+        e = min(T, s + step)
+        raw = plan.detections[s:e]  # (b, P, V, K, 3)
+        b = e - s
+        flat = raw.reshape(b * P, *raw.shape[2:])
+        box, have = persons.detection_boxes(flat, sizes)
+        dets = kpio.map_to_joints(flat, seq.skeleton) if cfg.joints == "occlusion_person" else flat
+        kp = torch.from_numpy(dets).float()
+        hout = backbone.from_frames(Frames(box, keypoints=kp))
+        r = engine(run.cams, hout.heatmaps, hout.affine, have, kp[..., :2].double())
+        d = dets.reshape(b, P, *dets.shape[1:])
+        for k in range(P):
+            assert out[k].detections is not None
+            out[k].detections[s:e] = d[:, k]
+            out[k].store(s, e, r, slice(k, None, P))
+        bar.update(b)
+    return out, plan
+
+
 def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, bar: Any) -> None:
-    """Keypoints mode: detections -> one person per view -> ``KeypointHeatmaps`` -> engine, in batches of frames."""
+    """Keypoints mode, one person: detections -> one person per view -> ``KeypointHeatmaps`` -> engine, in
+    batches of frames."""
     seq = run.seq
     assert seq is not None and res.detections is not None
     V = len(run.names)
@@ -392,6 +460,9 @@ def run_inference(
     t_start = time.perf_counter()
     out_dir = Path(inputs.out)
     run = open_sources(inputs, cfg, say)
+    if run.seq is None and cfg.people.count != "1":
+        raise AdafuseError(f"people {cfg.people.count!r} needs 2D keypoints (--keypoints): video and image mode "
+                           "reconstruct one person so far")
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -406,12 +477,18 @@ def run_inference(
             say(f"camera {run.names[v]}: {what} (first at frame {run.frames[t]}){tail}")
 
     bar = tqdm(total=T, desc=f"adafuse infer ({method})", unit="frame", disable=not progress, file=sys.stderr)
-    if run.seq is not None:
+    plan = None
+    if run.seq is not None and use_people_path(run, cfg):
+        many, plan = keypoint_people(run, cfg, engine, warn, say, bar)
+    elif run.seq is not None:
         keypoint_frames(run, cfg, engine, res, warn, bar)
     else:
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
-    result = finish(run, res, cfg, method, messages, say)
+    if plan is not None:
+        result = finish_people(run, many, plan, cfg, method, messages, say)
+    else:
+        result = finish(run, res, cfg, method, messages, say)
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
@@ -420,6 +497,41 @@ def run_inference(
     if run.reader is not None:
         run.reader.close()
     return result
+
+
+def use_people_path(run: Run, cfg: InferConfig) -> bool:
+    """Keypoints mode goes through ``adafuse.people`` (association, tracking, selection) when several people may be
+    reconstructed or some view holds several detections with ``person = multiview``; with one detection per view
+    throughout and one person asked for, the single-person path runs (its figures as before)."""
+    if cfg.person != "multiview":
+        return False
+    if cfg.people.count != "1":
+        return True
+    seq = run.seq
+    assert seq is not None
+    return persons.several_people([[seq.per_view[v][i] for v in range(len(run.names))] for i in run.indices])
+
+
+def finish_people(run: Run, many: list[Results], plan: persons.PeoplePlan, cfg: InferConfig, method: str,
+                  messages: list[str], say: Callable[[str], None]) -> InferenceResult:
+    """``finish`` for each kept person (its own filter, never across people); the first person's result carries
+    the others in ``people`` and the multi-person summary."""
+    single = cfg.people.count == "1"
+    results = []
+    for i, res in zip(plan.ids, many):
+        results.append(finish(run, res, cfg, method, messages,
+                              say if single else (lambda m, i=i: say(f"person {i}: {m}"))))
+    if not results:  # nobody seen by two cameras: an empty first person
+        V, J = len(run.names), len(run.joint_names)
+        results.append(finish(run, Results(len(run.frames), V, J, True), cfg, method, messages, say))
+    head = results[0]
+    head.person_ids = list(plan.ids)
+    head.people = results if not single else []
+    head.summary["people"] = plan.summary()
+    if not single:
+        head.summary["persons"] = {str(i): {k: v for k, v in r.summary.items() if k not in ("messages", "people")}
+                                   for i, r in zip(plan.ids, results)}
+    return head
 
 
 def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list[str],
@@ -471,6 +583,13 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
         fchanges["interp_max_gap"] = args.interp_gap
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
+    pchanges: dict[str, Any] = {}
+    if getattr(args, "people", None) is not None:
+        pchanges["count"] = str(args.people)
+    if getattr(args, "person_select", None) is not None:
+        pchanges["select"] = str(args.person_select)
+    if pchanges:
+        changes["people"] = dataclasses.replace(cfg.people, **pchanges)
     cfg = dataclasses.replace(cfg, **changes)
     inputs = InferenceInputs(calib=args.calib, out=args.out, keypoints=args.keypoints or (),
                              videos=args.videos or (), images=args.images)

@@ -194,7 +194,7 @@ def read_openpose_json(path: str | Path, n_keypoints: int | None = None) -> np.n
 
     Returns:
         (P, K, 3) float64 x, y, confidence of the P people detected (P may be 0); OpenPose's missing (0, 0, 0)
-        keypoints become NaN with confidence 0.
+        keypoints become NaN with confidence 0; a person with an empty keypoint list is skipped.
     """
     path = Path(path)
     try:
@@ -209,6 +209,8 @@ def read_openpose_json(path: str | Path, n_keypoints: int | None = None) -> np.n
         flat = person.get("pose_keypoints_2d", [])
         if len(flat) % 3:
             raise AdafuseError(f"{path}: person {i} has {len(flat)} values in pose_keypoints_2d, not a multiple of 3")
+        if len(flat) == 0:  # an empty placeholder (Pose2Sim's multi-person demo writes them): nobody
+            continue
         rows.append(np.asarray(flat, dtype=np.float64).reshape(-1, 3))
     K = n_keypoints if n_keypoints is not None else (rows[0].shape[0] if rows else 0)
     for i, r in enumerate(rows):

@@ -10,6 +10,9 @@ the demo needs, in ``<cache_dir>/pose2sim-demo`` (``adafuse models fetch pose2si
                                        Demo_SinglePerson; its Calib.qca.txt has the same cameras)
     reference/Balancing_for_IK.trc     Pose2Sim's own triangulation of the same detections (0.4.15, Demo/opensim;
                                        Y-up, 21 markers, 100 frames; NOT marker ground truth)
+    multiperson/calibration/Calib.qca.txt, multiperson/pose/cam0{1-4}_json/*.json
+                                       the multi-participant trial (0.8.4, S00_Demo_BatchSession,
+                                       S00_P01_T02_Participants1-2: two people, 100 frames of OpenPose BODY_25B)
     SOURCE.txt                         where each file came from
 
 Each part is installed atomically (extracted into a temporary folder, then moved into place) and skipped when
@@ -39,6 +42,10 @@ PARTS: dict[str, tuple[str, dict[str, str]]] = {
     }),
     "videos": ("pose2sim==0.10.49", {"Pose2Sim/Demo_SinglePerson/videos/": "videos"}),
     "reference": ("pose2sim==0.4.15", {"Pose2Sim/Demo/opensim/Balancing_for_IK.trc": "reference/Balancing_for_IK.trc"}),
+    "multiperson": ("pose2sim==0.8.4", {
+        "Pose2Sim/S00_Demo_BatchSession/S00_P01_MultiParticipants/S00_P01_T02_Participants1-2/pose/": "multiperson/pose",
+        "Pose2Sim/S00_Demo_BatchSession/S00_Calibration/Calib.qca.txt": "multiperson/calibration/Calib.qca.txt",
+    }),
 }
 CAMERAS = ("cam01", "cam02", "cam03", "cam04")
 
@@ -57,6 +64,8 @@ def demo_paths(root: str | Path | None = None) -> dict[str, Path | list[Path]]:
         "pose": root / "pose",
         "videos": [root / "videos" / f"{c}.mp4" for c in CAMERAS],
         "reference": root / "reference" / "Balancing_for_IK.trc",
+        "multiperson_calib": root / "multiperson" / "calibration" / "Calib.qca.txt",
+        "multiperson_pose": root / "multiperson" / "pose",
     }
 
 
@@ -66,6 +75,9 @@ def _present(root: Path, part: str) -> bool:
         return p["calib"].is_file() and all(any((p["pose"] / f"{c}_json").glob("*.json")) for c in CAMERAS)
     if part == "videos":
         return all(v.is_file() for v in p["videos"])
+    if part == "multiperson":
+        return p["multiperson_calib"].is_file() and all(
+            any((p["multiperson_pose"] / f"{c}_json").glob("*.json")) for c in CAMERAS)
     return p["reference"].is_file()
 
 

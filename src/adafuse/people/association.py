@@ -13,7 +13,7 @@ Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's 
 3. **Triangulation check.** Each group of >= 2 views is triangulated (weighted DLT); while a group has >= 3 views
    and the view that the other views explain worst (its median held-out reprojection error) is further than
    ``reject_px``, that view is dropped. Pairs whose fit is worse than ``reject_px``, and groups whose 3D joints are
-   not of a person's size (``max_spread_m``), are dissolved.
+   not of a person's size (``max_extent_m``), are dissolved.
 4. **Re-attachment and re-joining.** A candidate left alone is given, one view at a time by optimal assignment, to the group
    not yet seen in its view whose 3D joints project onto it within ``max_px`` (mean over its joints); two groups
    with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again.
@@ -70,14 +70,15 @@ class Associator:
             twice ``max_px``.
         min_joints: two candidates must share at least this many confident joints to be compared.
         min_views: people seen by fewer views are not returned (2 is the least that gives 3D).
-        max_spread_m: a group whose triangulated joints lie further than this (median distance, metres) from
-            their median point is not a person (an adult's is about 0.33 m, 0.45 m for 2 m tall): false detections that agree by chance,
-            e.g. passers-by close to cameras that look at the same point, triangulate as a giant. None: no check.
+        max_extent_m: a group whose triangulated joints span more than this (twice the 90th percentile of their
+            distances to their median point, metres; a standing adult's is about 1.5 m, 1.8 m lying) is not a
+            person: false detections that agree by chance, e.g. passers-by close to cameras that look at one
+            point, triangulate as a giant. None: no check.
     """
 
     def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
                  reject_px: float | None = None, min_joints: int = 3, min_views: int = 2,
-                 max_spread_m: float | None = 0.6):
+                 max_extent_m: float | None = 2.4):
         if cams.K.dim() != 3:
             raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
         if cams.shape[0] < 2:
@@ -88,7 +89,7 @@ class Associator:
             raise AdafuseError(f"need max_px > 0, reject_px > 0, min_views >= 2, min_joints >= 1; got "
                                f"{self.max_px}, {self.reject_px}, {min_views}, {min_joints}")
         self.min_confidence, self.min_joints, self.min_views = float(min_confidence), int(min_joints), int(min_views)
-        self.max_spread_m = None if max_spread_m is None else float(max_spread_m)
+        self.max_extent_m = None if max_extent_m is None else float(max_extent_m)
         self.cams = cams.to(dtype=torch.float64)
         # points are undistorted once per frame; triangulation then uses the same cameras without distortion
         self.linear = self.cams.without_distortion()
@@ -231,13 +232,16 @@ class Associator:
         return [k[0] for k in kept], np.stack([k[1] for k in kept]), np.stack([k[2] for k in kept])
 
     def _plausible(self, X: np.ndarray) -> np.ndarray:
-        """(G,) bool: the triangulated joints X (G, K, 3) have a person's size (``max_spread_m``)."""
-        if self.max_spread_m is None or not len(X):
+        """(G,) bool: the triangulated joints X (G, K, 3) have a person's size (``max_extent_m``)."""
+        if self.max_extent_m is None or not len(X):
             return np.ones(len(X), bool)
         fin = np.isfinite(X).all(-1, keepdims=True)
         centre = nan_median(np.where(fin, X, np.nan).transpose(0, 2, 1))  # (G, 3)
-        spread = nan_median(np.linalg.norm(X - centre[:, None], axis=-1))  # (G,)
-        return ~(spread > self.max_spread_m)
+        d = np.linalg.norm(X - centre[:, None], axis=-1)  # (G, K), NaN where missing
+        s = np.sort(d, axis=-1)
+        n = np.isfinite(s).sum(-1)
+        p90 = np.take_along_axis(s, np.clip(np.ceil(0.9 * n).astype(int) - 1, 0, None)[:, None], -1)[:, 0]
+        return ~(2 * p90 > self.max_extent_m)
 
     def _reattach(self, pts, conf, view, groups, X) -> tuple[list[list[int]], bool]:
         """Give free candidates to groups not seen in their view whose projection fits (one assignment per view)."""

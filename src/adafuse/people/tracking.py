@@ -116,12 +116,13 @@ def track(
     return Tracks(tuple(out), len(last_pos))
 
 
-def root_positions(joints: np.ndarray, root: int = 0) -> np.ndarray:
-    """(P, 3) root of (P, J, 3) people: the root joint, or the mean of the finite joints where it is NaN."""
+def root_positions(joints: np.ndarray, root: int | None = 0) -> np.ndarray:
+    """(P, 3) root of (P, J, 3) people: the root joint, or the mean of the finite joints where it is NaN (always
+    the mean with ``root=None``, for skeletons without a root joint)."""
     joints = np.asarray(joints, np.float64)
     if joints.ndim != 3 or joints.shape[-1] != 3:
         raise ShapeError(f"joints must have shape (P, J, 3), got {joints.shape}")
-    out = joints[:, root].copy()
+    out = joints[:, root].copy() if root is not None else np.full((len(joints), 3), np.nan)
     missing = ~np.isfinite(out).all(-1)
     if missing.any():
         with np.errstate(invalid="ignore"):

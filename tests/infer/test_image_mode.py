@@ -73,10 +73,10 @@ def test_image_mode_tracks_the_person_from_the_previous_pose(tmp_path, monkeypat
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     det, bb = FakeDetector(uv), FakeBackbone(uv)
     monkeypatch.setattr(pipeline, "_load_detector", lambda: det)
-    monkeypatch.setattr(pipeline, "_load_backbone", lambda: bb)
+    monkeypatch.setattr(pipeline, "_load_backbone", lambda names: bb)
     res = pipeline.run_inference(
         pipeline.InferenceInputs(calib, tmp_path / "out", images=tmp_path / "images"),
-        InferConfig(method="scorefuse", fps=25.0, overlays=1), progress=False, log=lambda m: None)
+        InferConfig(method="scorefuse", fps=25.0, overlays=1, joints="occlusion_person"), progress=False, log=lambda m: None)
     assert det.calls == 4  # the detector ran once per camera on the first frame only
     assert len(bb.boxes) == T
     err = np.linalg.norm(res.joints - joints, axis=-1)

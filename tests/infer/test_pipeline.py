@@ -62,6 +62,16 @@ def test_outputs_and_summary(tmp_path):
         assert z["joints"].shape == (8, 25, 3) and list(z["camera_names"]) == res.camera_names
     doc = json.loads((out / "joints3d.json").read_text())
     assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "Nose" and "RHeel" in doc["joint_names"]
+    # every BODY_25B keypoint reaches OpenSim's inputs, under the skeleton's own names
+    trc = (out / "joints3d.trc").read_text().splitlines()
+    assert [x for x in trc[3].split("\t")[2:] if x] == res.joint_names and len(res.joint_names) == 25
+    import c3d
+
+    with open(out / "joints3d.c3d", "rb") as f:
+        reader = c3d.Reader(f)
+        labels = [x.strip() for x in reader.point_labels]
+        n = sum(1 for _ in reader.read_frames())
+    assert labels == res.joint_names and len(labels) == 25 and n == 8
 
 
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
@@ -188,3 +198,42 @@ def test_boxes_from_projection_contain_the_pose_with_room_to_move():
     assert torch.all(box[:, 1] < uv[..., 1].amin(-1) - margin)  # the head margin on top of it
     nan = boxes_from_projection(cams, torch.full_like(X, float("nan")))
     assert torch.isnan(nan).all()
+
+
+@pytest.mark.parametrize("method,rule", [("scorefuse", "usable"), ("heuristicfuse", "confidence"), ("ransac", "usable")])
+def test_infer_and_evaluate_give_identical_joints(tmp_path, method, rule):
+    """The figures `adafuse evaluate` reports come from the code `adafuse infer` runs: on the same heatmaps and
+    settings the two give the same 3D joints (checked through evaluate's own error: its ground truth is infer's
+    output, so every error is zero)."""
+    import torch
+
+    from adafuse.config.train import EvalConfig
+    from adafuse.eval.evaluate import evaluate_methods
+    from adafuse.infer.persons import detection_boxes
+    from adafuse.models.base import Frames
+    from adafuse.models.cache import FrameCache
+    from adafuse.models.keypoints import KeypointHeatmaps
+
+    rig = build_rig(tmp_path, frames=5, distractor_view=None)
+    np.save(tmp_path / "kp.npy", rig.keypoints)
+    cfg = small_config(method=method, triangulation_weights=rule, overlays=0, plot=False, skeleton="BODY_25B",
+                       ransac_threshold_px=15.0, batch_size=2)
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [tmp_path / "kp.npy"]), cfg, progress=False,
+                        log=lambda m: None)
+    # the heatmaps infer made: the chosen detections rendered by the keypoint backbone
+    cams = rig.cams
+    box, _ = detection_boxes(res.detections, cams.size.float())
+    kp = torch.from_numpy(res.detections).float()
+    hm = KeypointHeatmaps(tuple(res.joint_names), cfg.heatmap_size, cfg.sigma, cfg.box_padding).from_frames(
+        Frames(box, keypoints=kp))
+    T, V, J = kp.shape[:3]
+    rep = lambda x: x.unsqueeze(0).expand(T, *x.shape)  # noqa: E731
+    data = {"heatmaps": hm.heatmaps, "affine": hm.affine, "joints_world": torch.from_numpy(res.joints_raw),
+            "joints_2d": kp[..., :2], "in_image": torch.ones(T, V, J, dtype=torch.bool),
+            "occluded": torch.zeros(T, V, J, dtype=torch.bool), "box": box, "K": rep(cams.K), "R": rep(cams.R),
+            "t": rep(cams.t), "dist": rep(cams.dist), "size": rep(cams.size), "frame": torch.arange(T)}
+    ecfg = EvalConfig(view_weights=rule, ransac_threshold_px=15.0, batch_size=3, methods=(method,))
+    acc = evaluate_methods(FrameCache(data), None, None, ecfg, progress=False)[method]
+    assert torch.equal(acc.get("valid"), torch.from_numpy(res.valid))
+    err = acc.get("err")[acc.get("valid")]
+    assert err.numel() == T * J and float(err.max()) < 1e-6, float(err.max())

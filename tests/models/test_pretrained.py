@@ -33,6 +33,14 @@ def test_exact_channels_are_copied_and_derived_are_midpoints():
     assert set(EXACT) | set(DERIVED) == set(OCCLUSION_PERSON)
 
 
+def test_all_33_landmarks_under_pose2sim_names():
+    from adafuse.io.keypoints import SKELETONS
+
+    raw = torch.rand(2, NUM_LANDMARKS, 64, 64)
+    out = blazepose_to_joints(raw, SKELETONS["BLAZEPOSE"])
+    assert out.shape == (2, 33, 64, 64) and torch.equal(out, raw[:, :33])
+
+
 def test_derived_peak_is_the_weaker_parent():
     hm, _ = _landmark_heatmaps()
     hm[:, 23] *= 0.2  # left hip barely seen
@@ -51,8 +59,8 @@ def test_heatmap_affine_puts_cell_i_at_continuous_4i():
 def test_bad_inputs():
     with pytest.raises(ShapeError, match="39"):
         blazepose_to_joints(torch.zeros(1, 33, 64, 64))
-    with pytest.raises(ShapeError, match="nose"):
-        blazepose_to_joints(torch.zeros(1, 39, 8, 8), ("root", "nose"))
+    with pytest.raises(ShapeError, match="chin"):
+        blazepose_to_joints(torch.zeros(1, 39, 8, 8), ("root", "chin"))
 
 
 def test_missing_model_names_the_fetch_command(tmp_path, monkeypatch):

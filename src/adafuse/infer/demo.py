@@ -126,16 +126,16 @@ def _export_images(data: Path, split: str, folder: Path) -> tuple[list, "object"
 
 
 def _real_rig_step(data: Path, split: str, out: Path, quiet: bool) -> int:
+    from adafuse.config.infer import InferConfig
     from adafuse.errors import MissingDependencyError
     from adafuse.infer.pipeline import InferenceInputs, run_inference
-    from adafuse.config.infer import InferConfig
 
     print("adafuse demo: 4/4 the same clip as your own rig: calibration file + one image folder per camera -> "
           "adafuse infer (BlazePose + AdaFuse)")
     _, truth = _export_images(data, split, out / "images")
     try:
         result = run_inference(InferenceInputs(out / "calibration.toml", out / "infer", images=out / "images"),
-                               InferConfig(), progress=not quiet, log=lambda m: None)
+                               InferConfig(joints="occlusion_person"), progress=not quiet, log=lambda m: None)
     except (MissingDependencyError, AdafuseError) as exc:
         print(f"  skipped: {exc}")
         return 0

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -17,8 +18,49 @@ from adafuse.infer.sources import FrameReader
 from adafuse.io import export
 from adafuse.io.atomic import atomic_open
 
-if TYPE_CHECKING:
-    from adafuse.infer.pipeline import InferenceResult
+
+@dataclass
+class InferenceResult:
+    """Everything one run produced (arrays as NumPy; T frames, V cameras, J joints of the run's skeleton).
+
+    Attributes:
+        joints: (T, J, 3) final world joints in metres (filtered when a filter was asked for), NaN = missing.
+        joints_raw: (T, J, 3) triangulated joints before any filter.
+        valid: (T, J) bool, triangulated in this frame.
+        n_views: (T, J) cameras used per joint.
+        used: (T, V, J) bool, camera used for the joint.
+        joints_2d: (T, V, J, 2) fused 2D joints in image pixels (what was triangulated).
+        confidence: (T, V, J) fused heatmap confidence.
+        reprojection_error: (T, V, J) pixels between the 3D joint's projection and the fused 2D joints.
+        detections: (T, V, J, 3) the input 2D detections (keypoints mode), else None.
+        reprojection_error_input: (T, V, J) pixels to the input detections (keypoints mode), else None.
+        frames: T frame numbers; indices: their positions in the input sequence (video frame index);
+        camera_names: V names; joint_names: J names.
+        fps: frame rate; method: the method that ran.
+        summary: the summary dict written to summary.json.
+        outputs: output name -> path.
+        messages: what could not be used, one line each.
+    """
+
+    joints: np.ndarray
+    joints_raw: np.ndarray
+    valid: np.ndarray
+    n_views: np.ndarray
+    used: np.ndarray
+    joints_2d: np.ndarray
+    confidence: np.ndarray
+    reprojection_error: np.ndarray
+    detections: np.ndarray | None
+    reprojection_error_input: np.ndarray | None
+    frames: list[int]
+    indices: list[int]
+    camera_names: list[str]
+    joint_names: list[str]
+    fps: float
+    method: str
+    summary: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, str] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)
 
 
 def _nanstat(x: np.ndarray, fn: Callable) -> float | None:

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -45,8 +45,14 @@ from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
 from adafuse.infer.filter import butterworth, interpolate_gaps
-from adafuse.infer.outputs import summarize, write_outputs
-from adafuse.infer.sources import FrameReader, InferenceInputs, KeypointSequence, load_keypoint_sequence, match_cameras
+from adafuse.infer.outputs import InferenceResult, summarize, write_outputs
+from adafuse.infer.sources import (
+    FrameReader,
+    InferenceInputs,
+    KeypointSequence,
+    load_keypoint_sequence,
+    match_cameras,
+)
 from adafuse.io import keypoints as kpio
 from adafuse.io.calibration import load_calibration
 from adafuse.io.export import write_json
@@ -54,50 +60,6 @@ from adafuse.models.base import Backbone, Frames
 from adafuse.models.keypoints import KeypointHeatmaps
 
 __all__ = ["InferenceInputs", "InferenceResult", "run_inference", "config_from_args", "load_weight_net"]
-
-
-@dataclass
-class InferenceResult:
-    """Everything one run produced (arrays as NumPy; T frames, V cameras, J joints of the run's skeleton).
-
-    Attributes:
-        joints: (T, J, 3) final world joints in metres (filtered when a filter was asked for), NaN = missing.
-        joints_raw: (T, J, 3) triangulated joints before any filter.
-        valid: (T, J) bool, triangulated in this frame.
-        n_views: (T, J) cameras used per joint.
-        used: (T, V, J) bool, camera used for the joint.
-        joints_2d: (T, V, J, 2) fused 2D joints in image pixels (what was triangulated).
-        confidence: (T, V, J) fused heatmap confidence.
-        reprojection_error: (T, V, J) pixels between the 3D joint's projection and the fused 2D joints.
-        detections: (T, V, J, 3) the input 2D detections (keypoints mode), else None.
-        reprojection_error_input: (T, V, J) pixels to the input detections (keypoints mode), else None.
-        frames: T frame numbers; indices: their positions in the input sequence (video frame index);
-        camera_names: V names; joint_names: J names.
-        fps: frame rate; method: the method that ran.
-        summary: the summary dict written to summary.json.
-        outputs: output name -> path.
-        messages: what could not be used, one line each.
-    """
-
-    joints: np.ndarray
-    joints_raw: np.ndarray
-    valid: np.ndarray
-    n_views: np.ndarray
-    used: np.ndarray
-    joints_2d: np.ndarray
-    confidence: np.ndarray
-    reprojection_error: np.ndarray
-    detections: np.ndarray | None
-    reprojection_error_input: np.ndarray | None
-    frames: list[int]
-    indices: list[int]
-    camera_names: list[str]
-    joint_names: list[str]
-    fps: float
-    method: str
-    summary: dict[str, Any] = field(default_factory=dict)
-    outputs: dict[str, str] = field(default_factory=dict)
-    messages: list[str] = field(default_factory=list)
 
 
 # ---- settings -----------------------------------------------------------------------------------------------------
@@ -197,7 +159,8 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
-        joint_names = OCCLUSION_PERSON
+        # the image backbone's own skeleton: BlazePose's 33 landmarks
+        joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names("BLAZEPOSE")
     if reader is not None and seq is not None:
         ridx, _ = match_cameras(calib_names, reader.names)
         if ridx != idx:
@@ -296,7 +259,7 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
-    backbone = _load_backbone()
+    backbone = _load_backbone(run.joint_names)
     detector = None
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
@@ -350,14 +313,18 @@ def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
     return batch
 
 
-def _load_backbone() -> Backbone:
-    from adafuse.models.pretrained import BlazePose  # the TFLite runtime is an optional dependency
+def _load_backbone(joint_names: Sequence[str]) -> Backbone:
+    from adafuse.models.pretrained import (
+        BlazePose,  # the TFLite runtime is an optional dependency
+    )
 
-    return BlazePose()
+    return BlazePose(joint_names=joint_names)
 
 
 def _load_detector():
-    from adafuse.models.detector import PersonDetector  # the TFLite runtime is an optional dependency
+    from adafuse.models.detector import (
+        PersonDetector,  # the TFLite runtime is an optional dependency
+    )
 
     return PersonDetector()
 

@@ -142,10 +142,10 @@ def run(out: str | Path, demo: str | Path | None = None, methods=("nofuse", "heu
     """Run the report; returns the dict that ``--json`` prints and that is saved as ``report.json``."""
     from adafuse.config.infer import FilterConfig, InferConfig
     from adafuse.errors import AdafuseError
-    from adafuse.models.demo_data import demo_paths
     from adafuse.infer.filter import butterworth, interpolate_gaps
     from adafuse.infer.pipeline import InferenceInputs, load_weight_net, run_inference
     from adafuse.io.export import write_json
+    from adafuse.models.demo_data import demo_paths
 
     say = log or (lambda m: print(m, file=sys.stderr))
     paths = demo_paths(demo)

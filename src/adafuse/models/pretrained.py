@@ -43,6 +43,7 @@ from torch import Tensor
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import MissingDependencyError, ShapeError
+from adafuse.io.keypoints import SKELETONS
 from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.codec import decode, encode
 from adafuse.models.crops import crop_boxes
@@ -58,6 +59,8 @@ EXACT: dict[str, int] = {
     "rhip": 24, "rknee": 26, "rankle": 28, "lhip": 23, "lknee": 25, "lankle": 27,
     "lshoulder": 11, "lelbow": 13, "lwrist": 15, "rshoulder": 12, "relbow": 14, "rwrist": 16,
 }
+# ... and every one of its 33 landmarks under Pose2Sim's BLAZEPOSE names (the skeleton of ``adafuse infer`` on videos)
+LANDMARKS: dict[str, int] = {name: i for i, name in enumerate(SKELETONS["BLAZEPOSE"])}
 # derived joint -> the two joints (ours) whose mid-point it is, in dependency order.
 DERIVED: dict[str, tuple[str, str]] = {"root": ("lhip", "rhip"), "neck": ("lshoulder", "rshoulder"), "belly": ("root", "neck")}
 VARIANTS = {"lite": "blazepose-lite", "full": "blazepose-full", "heavy": "blazepose-heavy"}
@@ -101,7 +104,7 @@ def blazepose_to_joints(heatmaps: Tensor, joint_names: Sequence[str] = OCCLUSION
     if heatmaps.dim() < 3 or heatmaps.shape[-3] != NUM_LANDMARKS:
         raise ShapeError(f"heatmaps must have shape (*, {NUM_LANDMARKS}, h, w), got {tuple(heatmaps.shape)}")
     h, w = heatmaps.shape[-2:]
-    out: dict[str, Tensor] = {n: heatmaps[..., i, :, :] for n, i in EXACT.items()}
+    out: dict[str, Tensor] = {n: heatmaps[..., i, :, :] for n, i in {**LANDMARKS, **EXACT}.items()}
     # decode the four exact parents at once, then the derived positions and one encode for all derived joints
     parents = ("lhip", "rhip", "lshoulder", "rshoulder")
     coords, peaks = decode(heatmaps[..., [EXACT[n] for n in parents], :, :], "taylor")  # (*, 4, 2), (*, 4)

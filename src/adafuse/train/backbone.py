@@ -36,6 +36,7 @@ from torch import Tensor, nn
 
 from adafuse.config.backbone import BackboneConfig
 from adafuse.config.base import config_to_dict, load_config
+from adafuse.data.dataset import MultiViewDataset
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.models.codec import encode
 from adafuse.geometry.conversions import apply_affine
@@ -126,10 +127,6 @@ def _all_sum(x: Tensor, d: _Dist) -> Tensor:
 
 # ---- data ------------------------------------------------------------------------------------------------------
 def _open_datasets(cfg: BackboneConfig):
-    try:
-        from adafuse.data.dataset import MultiViewDataset
-    except ImportError as exc:
-        raise AdafuseError(f"the dataset loader adafuse.data.dataset is not available ({exc})") from exc
     root = Path(cfg.data.root)
     if not root.exists():
         raise AdafuseError(f"data.root {root} does not exist; generate a dataset first (adafuse generate --help)")

@@ -106,14 +106,3 @@ class CapsuleBody:
             return capsules(p0[i], p1[i], radius, color, PERSON_ID)
 
         return BodyFrames(j.astype(np.float64), mesh, self.name)
-
-
-def make_body(kind: str, rng: np.random.Generator, index: int = 0) -> Body:
-    """A random body of ``kind`` (``capsule`` or ``mesh``)."""
-    if kind == "capsule":
-        return CapsuleBody(rng, index)
-    if kind == "mesh":
-        from .mesh_body import MeshBody
-
-        return MeshBody(rng, index)
-    raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")

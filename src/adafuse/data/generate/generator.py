@@ -24,16 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from adafuse.io.atomic import write_bytes_atomic
-
 from adafuse.config.base import config_to_dict
 from adafuse.config.data import GenerateConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
+from adafuse.io.atomic import write_bytes_atomic
 
 from . import motion
-from .body import make_body
+from .body import Body, CapsuleBody
 from .mesh import PERSON_ID, Mesh
+from .mesh_body import MeshBody
 from .rigs import RigCameras, make_rig, project
 from .scene import make_scene
 
@@ -41,6 +41,15 @@ FORMAT = "adafuse-synthetic/1"
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
+def make_body(kind: str, rng: np.random.Generator, index: int = 0) -> Body:
+    """A random body of ``kind`` (``capsule`` or ``mesh``)."""
+    if kind == "capsule":
+        return CapsuleBody(rng, index)
+    if kind == "mesh":
+        return MeshBody(rng, index)
+    raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")
+
+
 def write_json_atomic(path: Path, obj) -> None:
     write_bytes_atomic(path, (json.dumps(obj, separators=(",", ":")) + "\n").encode())
 

@@ -198,7 +198,8 @@ def reconstruct_methods(
     todo = sorted({s.fusion for s in specs} - set(fused))
     if todo:
         fused.update(fuse_all(todo, heatmaps, affine, cams_b, fusion_config, weight_net))
-    cams64 = cams_b.to(dtype=torch.float64, device=heatmaps.device)
+    # one rig for all frames stays (V,): the triangulators broadcast it (and validate V cameras, not B x V)
+    cams64 = (cams if len(cams.shape) == 1 else cams_b).to(dtype=torch.float64, device=heatmaps.device)
     return {s.name: _triangulate(s, fused[s.fusion], affine, cams64, config, view_mask, detections) for s in specs}
 
 

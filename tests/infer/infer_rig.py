@@ -3,7 +3,6 @@ files and a Pose2Sim-style calibration TOML, all written under tmp_path (no netw
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import numpy as np
 import torch
 
 from adafuse.geometry.camera import Cameras
+from adafuse.io.keypoints import write_openpose_json as write_openpose
 
 # BODY_25B keypoints of a standing person facing +y (z up, metres); the person's left is -x.
 BODY_25B_REST = np.array([
@@ -64,15 +64,6 @@ def write_pose2sim_toml(path: Path, cams: Cameras) -> Path:
     lines += ["[metadata]", "adjusted = false", "error = 0.0", ""]
     path.write_text("\n".join(lines))
     return path
-
-
-def write_openpose(path: Path, people: list[np.ndarray]) -> None:
-    recs = []
-    for p in people:
-        flat = np.nan_to_num(p, nan=0.0).reshape(-1).tolist()
-        recs.append({"person_id": [-1], "pose_keypoints_2d": flat, "face_keypoints_2d": [],
-                     "hand_left_keypoints_2d": [], "hand_right_keypoints_2d": []})
-    path.write_text(json.dumps({"version": 1.3, "people": recs}))
 
 
 @dataclass

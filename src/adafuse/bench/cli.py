@@ -15,6 +15,7 @@ BENCHMARKS = {
     "fusion": "fast epipolar line-max vs the reference definition; full fusion forward",
     "generate": "synthetic dataset generation speed and occluded fraction",
     "backbone": "SimpleBaseline and pretrained BlazePose per-view inference time",
+    "infer": "adafuse infer on a 6-camera, 300-frame keypoint recording (frames/s), start-up time, video-mode backbone share",
 }
 
 

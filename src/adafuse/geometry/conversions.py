@@ -14,7 +14,6 @@ import math
 from typing import Sequence
 
 import torch
-from kornia.geometry.conversions import axis_angle_to_rotation_matrix, rotation_matrix_to_axis_angle
 from torch import Tensor
 
 from adafuse.errors import ShapeError
@@ -39,6 +38,8 @@ def rodrigues_to_matrix(rvec: Tensor) -> Tensor:
     """Rodrigues (axis-angle) vectors (*, 3) -> rotation matrices (*, 3, 3), as ``cv2.Rodrigues``."""
     check_shape("rvec", rvec, (3,))
     flat = rvec.reshape(-1, 3)
+    from kornia.geometry.conversions import axis_angle_to_rotation_matrix  # kornia's import takes ~0.5 s
+
     return axis_angle_to_rotation_matrix(flat).reshape(*rvec.shape[:-1], 3, 3)
 
 
@@ -49,6 +50,8 @@ def matrix_to_rodrigues(R: Tensor) -> Tensor:
     """
     check_shape("R", R, (3, 3))
     flat = R.reshape(-1, 3, 3).to(torch.float64)
+    from kornia.geometry.conversions import rotation_matrix_to_axis_angle
+
     return rotation_matrix_to_axis_angle(flat).reshape(*R.shape[:-2], 3).to(R.dtype)
 
 

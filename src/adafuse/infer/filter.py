@@ -7,10 +7,17 @@ coordinate; these are post-processing steps on at most a few thousand frames, no
 from __future__ import annotations
 
 import numpy as np
-from scipy import interpolate, signal
 
 from adafuse.errors import ShapeError
 
+
+
+def _scipy():
+    """scipy's interpolate and signal, imported when a filter runs (they take ~1 s to import: not at start-up)."""
+    import scipy.interpolate
+    import scipy.signal
+
+    return scipy
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[start, end) index ranges where the 1D bool ``mask`` is True."""
@@ -50,9 +57,9 @@ def interpolate_gaps(x: np.ndarray, max_gap: int = 10, kind: str = "cubic") -> n
         if not fill.any():
             continue
         if kind == "cubic" and good.size >= 4:
-            f = interpolate.CubicSpline(good, col[good])
+            f = _scipy().interpolate.CubicSpline(good, col[good])
         else:
-            f = interpolate.interp1d(good, col[good], kind="linear")
+            f = _scipy().interpolate.interp1d(good, col[good], kind="linear")
         col[fill] = f(t[fill])
     return out.reshape(x.shape)
 
@@ -78,6 +85,7 @@ def butterworth(x: np.ndarray, fps: float, cutoff: float = 6.0, order: int = 4) 
         raise ValueError(f"cutoff must be in (0, fps/2) = (0, {fps / 2}), got {cutoff}")
     if order < 2 or order % 2:
         raise ValueError(f"order must be an even number >= 2, got {order}")
+    signal = _scipy().signal
     b, a = signal.butter(order // 2, cutoff / (fps / 2), "low")
     padlen = 3 * max(len(a), len(b))
     out = x.reshape(x.shape[0], -1).copy()

@@ -362,6 +362,7 @@ def run_inference(
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
+    t_frames = time.perf_counter()
     T, V, J = len(run.frames), len(run.names), len(run.joint_names)
     res = Results(T, V, J, run.seq is not None)
     warned: set[tuple[int, str]] = set()
@@ -378,10 +379,15 @@ def run_inference(
     else:
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
+    t_finish = time.perf_counter()
     result = finish(run, res, cfg, method, messages, say)
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
+    # where the time went: reading the inputs, the frame loop (persons, heatmaps, engine), filter + outputs
+    result.summary["timing_s"] = {"sources": round(t_frames - t_start, 3), "frames": round(t_finish - t_frames, 3),
+                                  "finish": round(time.perf_counter() - t_finish, 3)}
+    result.summary["frames_per_s"] = round(T / max(t_finish - t_frames, 1e-9), 1)
     result.summary["outputs"] = result.outputs
     write_json(out_dir / "summary.json", result.summary)
     if run.reader is not None:

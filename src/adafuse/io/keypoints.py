@@ -41,6 +41,7 @@ import numpy as np
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ShapeError
+from adafuse.io.atomic import write_text_atomic
 
 COCO_17_NAMES: tuple[str, ...] = (
     "Nose", "LEye", "REye", "LEar", "REar", "LShoulder", "RShoulder", "LElbow", "RElbow", "LWrist", "RWrist",
@@ -355,3 +356,19 @@ def load_numpy_keypoints(paths: Sequence[str | Path]) -> np.ndarray:
     if out.shape[-1] != 3:
         raise ShapeError(f"keypoints must end in (x, y, confidence), got shape {out.shape}")
     return out
+
+
+def write_openpose_json(path: str | Path, people: Sequence[np.ndarray]) -> Path:
+    """Write one OpenPose ``*_keypoints.json`` frame (atomically).
+
+    Args:
+        path: the file to write.
+        people: each a (K, 3) array of x, y, confidence (NaN written as 0, OpenPose's "not detected").
+
+    Returns:
+        ``path``.
+    """
+    recs = [{"person_id": [-1], "pose_keypoints_2d": np.nan_to_num(np.asarray(p, np.float64), nan=0.0).ravel().tolist(),
+             "face_keypoints_2d": [], "hand_left_keypoints_2d": [], "hand_right_keypoints_2d": []} for p in people]
+    write_text_atomic(Path(path), json.dumps({"version": 1.3, "people": recs}))
+    return Path(path)

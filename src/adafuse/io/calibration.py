@@ -41,7 +41,8 @@ from adafuse.geometry.conversions import (
     rodrigues_to_matrix,
 )
 
-__all__ = ["load_calibration", "save_calibration", "detect_format", "describe", "natural_key", "FORMATS"]
+__all__ = ["load_calibration", "save_calibration", "detect_format", "describe", "natural_key", "check_cameras",
+           "FORMATS"]
 
 FORMATS = ("toml", "easymocap", "qualisys", "official")
 
@@ -54,14 +55,73 @@ def natural_key(s: str) -> list:
 # ---- small validated accessors ---------------------------------------------------------------------------------------
 def _num_array(value: Any, shape: tuple[int, ...], where: str, what: str) -> np.ndarray:
     try:
-        arr = np.asarray(value, dtype=np.float64)
+        arr = np.asarray(value)
     except (TypeError, ValueError):
-        raise CalibrationError(f"{where}: expected {what}, got {value!r}") from None
+        raise CalibrationError(f"{where}: expected {what}, got {str(value)[:80]}") from None
+    if arr.dtype.kind not in "iuf":  # a string "1000" or a bool is not a number (numpy would convert them)
+        raise CalibrationError(f"{where}: expected {what} (numbers), got {str(value)[:80]}")
+    arr = arr.astype(np.float64)
     if arr.shape != shape:
         raise CalibrationError(f"{where}: expected {what} (shape {shape}), got shape {arr.shape}: {value!r}")
     if not np.isfinite(arr).all():
         raise CalibrationError(f"{where}: expected finite numbers, got {value!r}")
     return arr
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{path}: not a text file (expected {what})") from None
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def _number(value: Any, where: str) -> float:
+    """A finite float from a JSON/YAML number; a string, bool or list is an error naming ``where``."""
+    if isinstance(value, (list, tuple)) and len(value) == 1:  # official files write [[fx]] sometimes
+        return _number(value[0], where)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise CalibrationError(f"{where}: expected a number, got {value!r}")
+    return float(value)
+
+
+# centres closer than this are one place: two cameras there see no parallax and triangulate nothing
+MIN_BASELINE_M = 1e-3
+
+
+def check_cameras(cams: Cameras, where: str | Path) -> Cameras:
+    """Sanity rules every loaded calibration obeys, else ``CalibrationError`` naming ``where`` and the camera.
+
+    Finite values, K invertible and R a rotation (``Cameras.validate``), focal lengths > 0, image width and
+    height > 0, unique camera names, and camera centres at least ``MIN_BASELINE_M`` (1 mm) apart.
+
+    Args:
+        cams: ``Cameras`` of shape (V,).
+        where: the file, for the message.
+    """
+    names = _cam_names(cams)
+    try:
+        cams.validate()
+    except CalibrationError as exc:
+        raise CalibrationError(f"{where}: {exc}") from None
+    for i, name in enumerate(names):
+        fx, fy = float(cams.K[i, 0, 0]), float(cams.K[i, 1, 1])
+        if not (fx > 0 and fy > 0):
+            raise CalibrationError(f"{where}: camera {name!r}: focal length ({fx:g}, {fy:g}) px must be > 0")
+        w, h = (float(v) for v in cams.size[i])
+        if not (w > 0 and h > 0):
+            raise CalibrationError(f"{where}: camera {name!r}: image size {w:g}x{h:g} must be > 0")
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise CalibrationError(f"{where}: camera name {twice[0]!r} is used by several cameras; names must be unique")
+    C = cams.centers().double()
+    d = (C[:, None] - C[None]).norm(dim=-1) + torch.eye(len(C), dtype=C.dtype) * 1e9
+    if len(C) > 1 and float(d.min()) < MIN_BASELINE_M:
+        i, j = divmod(int(d.argmin()), len(C))
+        raise CalibrationError(f"{where}: cameras {names[i]!r} and {names[j]!r} are at one place (centres "
+                               f"{float(d[i, j]) * 1000:.3g} mm apart); each camera needs its own position")
+    return cams
 
 
 def _build(path: Path, names, K, R, t, dist, size) -> Cameras:
@@ -110,7 +170,7 @@ def _check_cams(cams: Cameras) -> Cameras:
 # ---- Pose2Sim / anipose TOML ---------------------------------------------------------------------------------------
 def read_toml(path: Path) -> Cameras:
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(_read_text(path, "a Pose2Sim/anipose TOML calibration"))
     except tomllib.TOMLDecodeError as exc:
         raise CalibrationError(f"{path}: not valid TOML: {exc}") from None
     keys = sorted((k for k, v in data.items() if isinstance(v, dict) and k != "metadata"), key=natural_key)
@@ -372,8 +432,11 @@ def cameras_from_official(cams: dict | list, where: str = "cameras", scale: floa
         Rs.append(_num_array(c["R"], (3, 3), f"{at}.R", "a 3x3 rotation"))
         Ts.append(_num_array(np.ravel(c["T"]), (3,), f"{at}.T", "the camera centre (3 numbers)"))
         if "fx" in c:
-            fs.append(np.array([float(c["fx"]), float(c["fy"])]))
-            cs.append(np.array([float(c["cx"]), float(c["cy"])]))
+            for req in ("fy", "cx", "cy"):
+                if req not in c:
+                    raise CalibrationError(f"{at}: key {req!r} missing (expected R, T, fx, fy, cx, cy, k, p)")
+            fs.append(np.array([_number(c["fx"], f"{at}.fx"), _number(c["fy"], f"{at}.fy")]))
+            cs.append(np.array([_number(c["cx"], f"{at}.cx"), _number(c["cy"], f"{at}.cy")]))
         elif "f" in c and "c" in c:
             fs.append(_num_array(np.ravel(c["f"]), (2,), f"{at}.f", "fx, fy"))
             cs.append(_num_array(np.ravel(c["c"]), (2,), f"{at}.c", "cx, cy"))
@@ -384,7 +447,7 @@ def cameras_from_official(cams: dict | list, where: str = "cameras", scale: floa
         if "size" in c:
             sizes.append(_num_array(c["size"], (2,), f"{at}.size", "[width, height]"))
         elif "width" in c and "height" in c:
-            sizes.append(np.array([float(c["width"]), float(c["height"])]))
+            sizes.append(np.array([_number(c["width"], f"{at}.width"), _number(c["height"], f"{at}.height")]))
         else:
             sizes.append(2 * cs[-1])
         names.append(str(c.get("name", name)))
@@ -427,7 +490,9 @@ def cameras_to_official(cams: Cameras, scale: float = 0.001) -> dict[str, dict]:
 
 def read_official(path: Path) -> Cameras:
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(_read_text(path, "a JSON calibration"))
+    except RecursionError:
+        raise CalibrationError(f"{path}: JSON nested too deeply") from None
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"{path}: not valid JSON (line {exc.lineno}): {exc.msg}") from None
     if isinstance(data, dict) and "cameras" in data and isinstance(data["cameras"], (dict, list)):
@@ -474,6 +539,9 @@ _WRITERS = {"toml": write_toml, "easymocap": write_easymocap, "official": write_
 def load_calibration(path: str | Path, format: str | None = None) -> Cameras:
     """Read a calibration file into ``Cameras`` of shape (V,) (float64, named), in the file's camera order.
 
+    Every calibration passes ``check_cameras`` (focal > 0, size > 0, unique names, distinct centres, R a
+    rotation, finite values); a malformed file raises ``CalibrationError`` naming the file and field.
+
     Args:
         path: the file (or, for EasyMocap, the folder holding intri.yml and extri.yml).
         format: one of ``FORMATS``; None: detected from the name and content.
@@ -484,7 +552,15 @@ def load_calibration(path: str | Path, format: str | None = None) -> Cameras:
     fmt = format or detect_format(path)
     if fmt not in _READERS:
         raise CalibrationError(f"{path}: unknown format {fmt!r}, expected one of {FORMATS}")
-    return _READERS[fmt](path)
+    try:
+        cams = _READERS[fmt](path)
+    except CalibrationError:
+        raise
+    except (ValueError, TypeError, KeyError, IndexError, AttributeError, OSError) as exc:
+        # the readers check every field they know; this catches what a hostile file still finds (one line)
+        msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise CalibrationError(f"{path}: not a readable {fmt} calibration ({msg})") from None
+    return check_cameras(cams, path)
 
 
 def save_calibration(cams: Cameras, path: str | Path, format: str | None = None) -> None:

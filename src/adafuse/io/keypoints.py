@@ -34,6 +34,9 @@ import json
 import math
 import re
 import warnings
+import zipfile
+from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
@@ -187,6 +190,24 @@ def guess_skeleton(keypoints: np.ndarray) -> str:
 
 # ---- OpenPose JSON ------------------------------------------------------------------------------------------------
 
+def _bad_json(path: Path, what: str) -> AdafuseError:
+    return AdafuseError(f"{path}: not an OpenPose JSON file ({what})")
+
+
+def _person_array(path: Path, i: int, person: object) -> np.ndarray | None:
+    """(K, 3) keypoints of person ``i`` of a file, or None for an empty entry (``"pose_keypoints_2d": []``)."""
+    if not isinstance(person, dict):
+        raise _bad_json(path, f"people[{i}] is {type(person).__name__}, not an object")
+    flat = person.get("pose_keypoints_2d", [])
+    if not isinstance(flat, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat):
+        raise _bad_json(path, f"people[{i}].pose_keypoints_2d is not a flat list of numbers")
+    if not flat:
+        return None
+    if len(flat) % 3:
+        raise AdafuseError(f"{path}: person {i} has {len(flat)} values in pose_keypoints_2d, not a multiple of 3")
+    return np.asarray(flat, dtype=np.float64).reshape(-1, 3)
+
+
 def read_openpose_json(path: str | Path, n_keypoints: int | None = None) -> np.ndarray:
     """Read one OpenPose JSON file.
 
@@ -195,56 +216,102 @@ def read_openpose_json(path: str | Path, n_keypoints: int | None = None) -> np.n
         n_keypoints: expected keypoints per person (checked), or None.
 
     Returns:
-        (P, K, 3) float64 x, y, confidence of the P people detected (P may be 0); OpenPose's missing (0, 0, 0)
-        keypoints become NaN with confidence 0.
+        (P, K, 3) float64 x, y, confidence of the P people detected (P may be 0). A person entry with an empty
+        ``pose_keypoints_2d`` (Pose2Sim writes them) is skipped, so P counts the non-empty entries; messages
+        name persons by their index in the file. OpenPose's missing (0, 0, 0) keypoints and non-finite values
+        become NaN with confidence 0.
     """
     path = Path(path)
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise AdafuseError(f"{path}: not a readable OpenPose JSON file ({exc})") from exc
+    except (OSError, ValueError, RecursionError) as exc:  # ValueError: JSON and UTF-8 decoding errors
+        raise _bad_json(path, str(exc).splitlines()[0][:120] if str(exc) else type(exc).__name__) from None
     people = data.get("people", []) if isinstance(data, dict) else None
-    if people is None:
+    if not isinstance(people, list):
         raise AdafuseError(f"{path}: no 'people' list (not an OpenPose JSON file)")
-    rows = []
-    for i, person in enumerate(people):
-        flat = person.get("pose_keypoints_2d", [])
-        if len(flat) % 3:
-            raise AdafuseError(f"{path}: person {i} has {len(flat)} values in pose_keypoints_2d, not a multiple of 3")
-        rows.append(np.asarray(flat, dtype=np.float64).reshape(-1, 3))
-    K = n_keypoints if n_keypoints is not None else (rows[0].shape[0] if rows else 0)
-    for i, r in enumerate(rows):
+    rows = [(i, a) for i, person in enumerate(people) if (a := _person_array(path, i, person)) is not None]
+    K = n_keypoints if n_keypoints is not None else (rows[0][1].shape[0] if rows else 0)
+    for i, r in rows:
         if r.shape[0] != K:
-            raise AdafuseError(f"{path}: person {i} has {r.shape[0]} keypoints, expected {K}")
-    arr = np.stack(rows) if rows else np.zeros((0, K, 3))
-    missing = arr[..., 2] <= 0
+            first = f"expected {K}" if n_keypoints is not None else f"person {rows[0][0]} has {K}"
+            raise AdafuseError(f"{path}: person {i} has {r.shape[0]} keypoints, {first}")
+    arr = np.stack([r for _, r in rows]) if rows else np.zeros((0, K, 3))
+    missing = ~np.isfinite(arr).all(-1) | ~(arr[..., 2] > 0)
     arr[missing] = (np.nan, np.nan, 0.0)
     return arr
 
 
-_FRAME_RE = re.compile(r"(\d+)(?!.*\d)")
+# the frame number is the last run of digits of the name; every file of a camera shares the text around it
+_FRAME_RE = re.compile(r"^(.*?)(\d+)(\D*)$")
+
+
+def _split_name(path: str | Path) -> tuple[str, int, str] | None:
+    m = _FRAME_RE.match(Path(path).name)
+    return (m.group(1), int(m.group(2)), m.group(3)) if m else None
 
 
 def frame_number(path: str | Path) -> int | None:
-    """The frame number in an OpenPose file name (the last run of digits before any ``_keypoints``)."""
-    stem = Path(path).name.replace("_keypoints", "").rsplit(".json", 1)[0]
-    m = _FRAME_RE.search(stem)
-    return int(m.group(1)) if m else None
+    """The frame number in an OpenPose file name: its last run of digits (None when it has none).
+
+    Alone this cannot tell ``cam01_keypoints.json`` (no frame number) from a frame 1; ``frame_numbers`` checks a
+    whole camera folder.
+    """
+    parts = _split_name(path)
+    return parts[1] if parts else None
+
+
+def _listing(names: Sequence[str], n: int = 3) -> str:
+    shown = ", ".join(names[:n])
+    return shown + (f" and {len(names) - n} more" if len(names) > n else "")
+
+
+def frame_numbers(files: Sequence[Path], folder: str | Path = "") -> list[int]:
+    """Frame numbers of one camera's files, parsed strictly; files are never renumbered by their order.
+
+    Rule: every name is ``<prefix><digits><suffix>`` with the same prefix and suffix in the whole folder (the
+    most common pair), the digits being the name's last run of digits. A name with no digits, another prefix or
+    suffix (``cam01_keypoints.json`` beside ``cam01_000001_keypoints.json``, ``cam01.0003b.json`` beside
+    ``cam01.0003.json``), or a frame number given twice raises ``AdafuseError`` naming the files.
+    """
+    parts = [_split_name(f) for f in files]
+    no_digits = [f.name for f, p in zip(files, parts) if p is None]
+    if no_digits:
+        raise AdafuseError(f"{folder}: no frame number in file name(s) {_listing(no_digits)}; rename or remove them")
+    pattern = Counter((p[0], p[2]) for p in parts).most_common(1)[0][0]  # type: ignore[index]
+    odd = [f.name for f, p in zip(files, parts) if (p[0], p[2]) != pattern]  # type: ignore[index]
+    if odd:
+        raise AdafuseError(
+            f"{folder}: file name(s) {_listing(odd)} do not follow the folder's pattern "
+            f"'{pattern[0]}<frame>{pattern[1]}', so their frame numbers are unclear; rename or remove them"
+        )
+    numbers = [p[1] for p in parts]  # type: ignore[index]
+    twice = sorted({n for n in numbers if numbers.count(n) > 1})
+    if twice:
+        dup = [f.name for f, n in zip(files, numbers) if n == twice[0]]
+        raise AdafuseError(f"{folder}: frame {twice[0]} is given by several files ({_listing(dup)})"
+                           + (f", and {len(twice) - 1} more frame(s)" if len(twice) > 1 else "")
+                           + "; remove the extra ones")
+    return numbers
 
 
 def list_openpose_folder(folder: str | Path) -> list[Path]:
-    """The OpenPose JSON files of one camera, in frame order; Pose2Sim's empty ``del_*.json`` files are skipped."""
+    """The OpenPose JSON files of one camera, in frame order; Pose2Sim's empty ``del_*.json`` files are skipped.
+
+    Frame numbers follow ``frame_numbers`` (strict; an error names stray or duplicated files).
+    """
     folder = Path(folder)
     if not folder.is_dir():
         raise AdafuseError(f"{folder}: keypoint folder not found")
-    files = [p for p in folder.glob("*.json") if not p.name.startswith("del_")]
+    files = sorted(p for p in folder.glob("*.json") if not p.name.startswith("del_"))
     if not files:
         raise AdafuseError(f"{folder}: no OpenPose .json files")
-    return sorted(files, key=lambda p: (frame_number(p) if frame_number(p) is not None else -1, p.name))
+    numbers = frame_numbers(files, folder)
+    return [f for _, f in sorted(zip(numbers, files))]
 
 
 def read_openpose_folder(folder: str | Path) -> tuple[list[np.ndarray], list[int]]:
-    """All frames of one camera: a list of (P_t, K, 3) arrays and their frame numbers (file order when unnamed)."""
+    """All frames of one camera: a list of (P_t, K, 3) arrays and their frame numbers (strict, see
+    ``frame_numbers``)."""
     files = list_openpose_folder(folder)
     frames = [read_openpose_json(f) for f in files]
     Ks = {f.shape[1] for f in frames if f.shape[0]}
@@ -252,10 +319,7 @@ def read_openpose_folder(folder: str | Path) -> tuple[list[np.ndarray], list[int
         raise AdafuseError(f"{folder}: files disagree on the number of keypoints per person ({sorted(Ks)})")
     K = Ks.pop() if Ks else 0
     frames = [f if f.shape[0] else np.zeros((0, K, 3)) for f in frames]
-    numbers = [frame_number(f) for f in files]
-    if any(n is None for n in numbers) or len(set(numbers)) != len(numbers):
-        numbers = list(range(len(files)))
-    return frames, [int(n) for n in numbers]
+    return frames, frame_numbers(files, folder)
 
 
 # ---- person selection ---------------------------------------------------------------------------------------------
@@ -320,43 +384,104 @@ def select_person(
 
 # ---- NumPy input --------------------------------------------------------------------------------------------------
 
-def load_numpy_keypoints(paths: Sequence[str | Path]) -> np.ndarray:
-    """Keypoints from NumPy files.
+NUMPY_LAYOUT = (
+    "NumPy keypoints: one .npy/.npz of shape (T, V, K, 3) (frames, cameras in the calibration's order, keypoints, "
+    "x/y/confidence in image pixels), or one (T, K, 3) file per camera (matched to the calibration by name or "
+    "number like folders); NaN or confidence 0 = missing; an .npz holds 'keypoints' and may hold 'joint_names' (K)"
+)
+# more cameras than this in axis 1 of a 4-D array is taken as a (V, T, K, 3) array (no rig has that many)
+_MAX_CAMERAS = 64
+
+
+@dataclass(frozen=True)
+class NumpyKeypoints:
+    """Keypoints read from NumPy files: ``keypoints`` (T, V, K, 3) float64, ``joint_names`` (K) or None."""
+
+    keypoints: np.ndarray
+    joint_names: tuple[str, ...] | None
+
+
+def _read_array(p: Path) -> tuple[np.ndarray, tuple[str, ...] | None]:
+    if not p.is_file():
+        raise AdafuseError(f"{p}: keypoint file not found")
+    try:
+        data = np.load(p, allow_pickle=False)
+        names = None
+        if isinstance(data, np.lib.npyio.NpzFile):
+            with data:
+                keys = [k for k in data.keys() if k != "joint_names"]
+                key = "keypoints" if "keypoints" in keys else (keys[0] if len(keys) == 1 else None)
+                if key is None:
+                    raise AdafuseError(f"{p}: .npz holds {keys[:8]}; name the array 'keypoints'")
+                if "joint_names" in data.keys():
+                    names = data["joint_names"]
+                data = data[key]
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        raise AdafuseError(f"{p}: not a readable NumPy .npy/.npz file ({str(exc)[:120]})") from None
+    if not isinstance(data, np.ndarray) or data.dtype.kind not in "biuf":
+        raise AdafuseError(f"{p}: keypoints must be numbers, got dtype {getattr(data, 'dtype', type(data))}")
+    if names is not None:
+        if names.ndim != 1 or names.dtype.kind not in "US":
+            raise AdafuseError(f"{p}: joint_names must be a 1-D array of strings, got {names.dtype} {names.shape}")
+        names = tuple(str(n) for n in names)
+    return np.asarray(data, dtype=np.float64), names
+
+
+def load_numpy_input(paths: Sequence[str | Path], n_cameras: int | None = None) -> NumpyKeypoints:
+    """Keypoints (and joint names) from NumPy files, their layout checked (``NUMPY_LAYOUT``).
 
     Args:
-        paths: one ``.npy``/``.npz`` of shape (T, V, K, 3), or one file per camera of shape (T, K, 3) (x, y,
-            confidence in image pixels; NaN or confidence 0 = missing). A ``.npz`` must hold one array, or one
-            named ``keypoints``.
+        paths: one ``.npy``/``.npz`` of shape (T, V, K, 3), or one file per camera of shape (T, K, 3).
+        n_cameras: number of calibrated cameras, or None. A 4-D array with more cameras than this, or one
+            whose first axis equals it while its second does not (a (V, T, K, 3) array), is refused.
 
     Returns:
-        (T, V, K, 3) float64.
+        ``NumpyKeypoints`` with keypoints (T, V, K, 3) float64 and the npz's ``joint_names`` (K) or None.
     """
-    arrays = []
-    for p in paths:
-        p = Path(p)
-        if not p.is_file():
-            raise AdafuseError(f"{p}: keypoint file not found")
-        data = np.load(p, allow_pickle=False)
-        if isinstance(data, np.lib.npyio.NpzFile):
-            keys = list(data.keys())
-            key = "keypoints" if "keypoints" in keys else (keys[0] if len(keys) == 1 else None)
-            if key is None:
-                raise AdafuseError(f"{p}: .npz holds {keys}; name the array 'keypoints'")
-            data = data[key]
-        arrays.append(np.asarray(data, dtype=np.float64))
+    if not paths:
+        raise AdafuseError("no NumPy keypoint files given")
+    read = [_read_array(Path(p)) for p in paths]
+    arrays = [a for a, _ in read]
+    names = {n for _, n in read if n is not None}
+    if len(names) > 1:
+        raise AdafuseError("the NumPy files disagree on joint_names")
+    shapes = [a.shape for a in arrays]
     if len(arrays) == 1 and arrays[0].ndim == 4:
         out = arrays[0]
+        _check_camera_axis(out.shape, n_cameras, Path(paths[0]))
     elif all(a.ndim == 3 for a in arrays):
-        T = {a.shape[0] for a in arrays}
-        if len(T) != 1 or len({a.shape[1:] for a in arrays}) != 1:
-            raise ShapeError(f"per-camera keypoint files disagree in shape: {[a.shape for a in arrays]}")
+        if len(set(shapes)) != 1:
+            raise ShapeError(f"per-camera keypoint files disagree in shape: {_listing([str(s) for s in shapes], 6)}")
         out = np.stack(arrays, 1)
     else:
-        raise ShapeError(f"keypoints must be one (T, V, K, 3) array or per-camera (T, K, 3) arrays, got "
-                         f"{[a.shape for a in arrays]}")
+        raise ShapeError(f"{NUMPY_LAYOUT}; got shape(s) {_listing([str(s) for s in shapes], 6)}")
     if out.shape[-1] != 3:
         raise ShapeError(f"keypoints must end in (x, y, confidence), got shape {out.shape}")
-    return out
+    if 0 in out.shape[:3]:
+        raise ShapeError(f"keypoints hold no data, shape {out.shape}")
+    joint_names = names.pop() if names else None
+    if joint_names is not None and len(joint_names) != out.shape[2]:
+        raise ShapeError(f"joint_names has {len(joint_names)} names but the keypoints have {out.shape[2]}")
+    return NumpyKeypoints(out, joint_names)
+
+
+def _check_camera_axis(shape: tuple[int, ...], n_cameras: int | None, path: Path) -> None:
+    """Refuse a 4-D array whose camera axis (axis 1) cannot be the cameras (most likely a (V, T, K, 3) array)."""
+    A, V = shape[0], shape[1]
+    hint = "it looks like (V, T, K, 3): save np.swapaxes(a, 0, 1) instead"
+    if n_cameras is not None and V > n_cameras:
+        extra = f"; {hint}" if A <= n_cameras else ""
+        raise ShapeError(f"{path}: shape {shape} read as (T, V, K, 3) has {V} cameras but the calibration has "
+                         f"{n_cameras}{extra}")
+    if n_cameras is not None and A == n_cameras and V < n_cameras:
+        raise ShapeError(f"{path}: shape {shape} read as (T, V, K, 3) has {V} of the {n_cameras} cameras; {hint}")
+    if V > _MAX_CAMERAS:
+        raise ShapeError(f"{path}: shape {shape} read as (T, V, K, 3) has {V} cameras; {hint}")
+
+
+def load_numpy_keypoints(paths: Sequence[str | Path], n_cameras: int | None = None) -> np.ndarray:
+    """(T, V, K, 3) float64 keypoints from NumPy files (``load_numpy_input`` without the joint names)."""
+    return load_numpy_input(paths, n_cameras).keypoints
 
 
 # ---- heatmaps from keypoints ---------------------------------------------------------------------------------------

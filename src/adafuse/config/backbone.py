@@ -8,75 +8,77 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from adafuse.config.base import Checked, limit
 from adafuse.errors import ConfigError
 
 
 @dataclass(frozen=True)
-class ModelConfig:
+class ModelConfig(Checked):
     """The network: ResNet ``depth`` with base ``width``, ``num_deconv`` 4x4 stride-2 deconvolutions of
     ``deconv_channels``, a 1x1 head to ``num_joints`` heatmaps."""
 
-    depth: int = 50
-    width: int = 64
-    deconv_channels: int = 256
-    num_deconv: int = 3
-    num_joints: int = 15
+    depth: int = limit(50, choices=(18, 34, 50, 101, 152))
+    width: int = limit(64, ge=1)
+    deconv_channels: int = limit(256, ge=1)
+    num_deconv: int = limit(3, ge=0, le=5)
+    num_joints: int = limit(15, ge=1)
 
 
 @dataclass(frozen=True)
-class AugmentConfig:
+class AugmentConfig(Checked):
     """Crop augmentation (one affine per view, see ``adafuse.models.crops.random_augmentation``)."""
 
-    scale: float = 0.15  # scale 1 + N(0,1)*scale, clipped to [1-scale, 1+scale]
-    rotation: float = 20.0  # degrees: N(0,1)*rotation clipped to +-2*rotation
-    rotation_prob: float = 0.6
-    shift: float = 0.05  # centre shift, uniform, as a fraction of the crop region
+    scale: float = limit(0.15, ge=0, lt=1)  # scale 1 + N(0,1)*scale, clipped to [1-scale, 1+scale]
+    rotation: float = limit(20.0, ge=0)  # degrees: N(0,1)*rotation clipped to +-2*rotation
+    rotation_prob: float = limit(0.6, ge=0, le=1)
+    shift: float = limit(0.05, ge=0)  # centre shift, uniform, as a fraction of the crop region
 
 
 @dataclass(frozen=True)
-class OptimConfig:
+class OptimConfig(Checked):
     """Adam with a step schedule: lr is multiplied by ``lr_factor`` at each epoch in ``lr_steps``."""
 
-    lr: float = 1e-3
-    lr_steps: tuple[int, ...] = (7, 9)
-    lr_factor: float = 0.1
-    weight_decay: float = 0.0
+    lr: float = limit(1e-3, gt=0)
+    lr_steps: tuple[int, ...] = limit((7, 9), ge=0)
+    lr_factor: float = limit(0.1, gt=0)
+    weight_decay: float = limit(0.0, ge=0)
 
 
 @dataclass(frozen=True)
-class DataConfig:
+class DataConfig(Checked):
     """Where the data is (``adafuse.data.dataset.MultiViewDataset(root, split)``) and how much of it to use."""
 
     root: str = "runs/data/op-default"
     train_split: str = "train"
     val_split: str = "val"
-    max_train_frames: int = 0  # 0: all
-    max_val_frames: int = 200  # 0: all; validation each epoch on the first N frames
-    num_workers: int = 0  # DataLoader worker processes
+    max_train_frames: int = limit(0, ge=0)  # 0: all
+    max_val_frames: int = limit(200, ge=0)  # 0: all; validation each epoch on the first N frames
+    num_workers: int = limit(0, ge=0)  # DataLoader worker processes
 
 
 @dataclass(frozen=True)
-class BackboneConfig:
+class BackboneConfig(Checked):
     """Everything ``adafuse train backbone`` needs; ``batch`` counts frames (each gives V crops)."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
-    input_size: tuple[int, int] = (256, 256)  # (width, height) of the crops
+    input_size: tuple[int, int] = limit((256, 256), ge=1)  # (width, height) of the crops
     heatmap_size: tuple[int, int] = (64, 64)  # must be input_size / 2**(5 - num_deconv)
-    sigma: float = 2.0  # target Gaussian sigma in heatmap pixels
-    box_padding: float = 1.25
+    sigma: float = limit(2.0, gt=0)  # target Gaussian sigma in heatmap pixels
+    box_padding: float = limit(1.25, gt=0)
     supervise_occluded: bool = False  # the official code gives occluded joints weight 0 on Occlusion-Person
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    epochs: int = 10
-    batch: int = 4
-    max_steps_per_epoch: int = 0  # 0: a full pass over the training frames
-    seed: int = 0
-    threads: int = 0  # torch threads per process; 0: leave torch's default
+    epochs: int = limit(10, ge=1)
+    batch: int = limit(4, ge=1)
+    max_steps_per_epoch: int = limit(0, ge=0)  # 0: a full pass over the training frames
+    seed: int = limit(0, ge=0)
+    threads: int = limit(0, ge=0)  # torch threads per process; 0: leave torch's default
     decode: str = "taylor"  # heatmap decoding for validation: argmax, quarter, taylor, local
     data: DataConfig = field(default_factory=DataConfig)
     run_dir: str = "runs/backbone"
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         stride = 2 ** (5 - self.model.num_deconv)
         want = (self.input_size[0] // stride, self.input_size[1] // stride)
         if tuple(self.heatmap_size) != want or self.input_size[0] % stride or self.input_size[1] % stride:

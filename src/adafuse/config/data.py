@@ -8,9 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from adafuse.config.base import Checked, check_order, limit
+from adafuse.errors import ConfigError
+
 
 @dataclass(frozen=True)
-class RigConfig:
+class RigConfig(Checked):
     """A camera rig around the person.
 
     The named rig ``occlusion-person`` is the paper's: 8 cameras every 45 degrees on a 2 m circle, alternating
@@ -36,27 +39,37 @@ class RigConfig:
     """
 
     name: str = "occlusion-person"
-    n_cameras: int = 8
-    radius: float = 2.0
-    radius_jitter: float = 0.0
+    n_cameras: int = limit(8, ge=2)
+    radius: float = limit(2.0, gt=0)
+    radius_jitter: float = limit(0.0, ge=0)
     heights: tuple[float, ...] = (0.9, 2.3)
-    height_jitter: float = 0.0
+    height_jitter: float = limit(0.0, ge=0)
     azimuth_offset_deg: float = 0.0
     random_azimuth: bool = False
-    azimuth_jitter_deg: float = 0.0
+    azimuth_jitter_deg: float = limit(0.0, ge=0)
     target_height: float = 0.9
-    look_jitter: float = 0.0
-    roll_jitter_deg: float = 0.0
-    fov_deg: float = 75.0
-    fov_jitter_deg: float = 0.0
-    principal_jitter: float = 0.0
-    aspect: float = 1.0
+    look_jitter: float = limit(0.0, ge=0)
+    roll_jitter_deg: float = limit(0.0, ge=0)
+    fov_deg: float = limit(75.0, gt=0, lt=180)
+    fov_jitter_deg: float = limit(0.0, ge=0)
+    principal_jitter: float = limit(0.0, ge=0, lt=0.5)
+    aspect: float = limit(1.0, gt=0)
     distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
-    distortion_jitter: float = 0.0
+    distortion_jitter: float = limit(0.0, ge=0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.radius_jitter >= self.radius:
+            raise ConfigError(f"RigConfig.radius_jitter must be < radius ({self.radius:g}), got {self.radius_jitter!r}")
+        if self.fov_jitter_deg >= min(self.fov_deg, 180 - self.fov_deg):
+            raise ConfigError(f"RigConfig.fov_jitter_deg must keep fov_deg +- jitter inside (0, 180), got "
+                              f"{self.fov_jitter_deg!r}")
+        if not self.heights:
+            raise ConfigError("RigConfig.heights must hold at least one height")
 
 
 @dataclass(frozen=True)
-class SceneConfig:
+class SceneConfig(Checked):
     """Room and furniture occluders.
 
     Attributes:
@@ -73,19 +86,23 @@ class SceneConfig:
             ones hide the whole person, which the paper's scenes rarely do).
     """
 
-    room_half_size: tuple[float, float] = (3.0, 4.5)
-    wall_height: float = 3.0
-    n_between: tuple[int, int] = (2, 3)
-    n_elsewhere: tuple[int, int] = (1, 3)
-    between_gap: tuple[float, float] = (0.0, 0.5)
-    clearance: float = 0.12
+    room_half_size: tuple[float, float] = limit((3.0, 4.5), gt=0)
+    wall_height: float = limit(3.0, gt=0)
+    n_between: tuple[int, int] = limit((2, 3), ge=0)
+    n_elsewhere: tuple[int, int] = limit((1, 3), ge=0)
+    between_gap: tuple[float, float] = limit((0.0, 0.5), ge=0)
+    clearance: float = limit(0.12, ge=0)
     kinds: tuple[str, ...] = ("sofa", "desk", "chair", "cabinet", "box", "table")
     between_kinds: tuple[str, ...] = ("sofa", "desk", "cabinet", "box")
-    between_max_height: float = 1.5
+    between_max_height: float = limit(1.5, gt=0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_order(self, "room_half_size", "n_between", "n_elsewhere", "between_gap")
 
 
 @dataclass(frozen=True)
-class GenerateConfig:
+class GenerateConfig(Checked):
     """``adafuse generate`` settings.
 
     Attributes:
@@ -105,19 +122,23 @@ class GenerateConfig:
         scene: the room and occluders.
     """
 
-    seed: int = 0
-    frames: int = 2000
-    sequence_length: int = 20
-    fps: tuple[float, float] = (10.0, 25.0)
-    size: int = 256
-    body: str = "mesh"
-    occlusion_threshold: float = 0.30
-    val_fraction: float = 0.25
-    person_offset: float = 0.25
-    jpeg_quality: int = 90
+    seed: int = limit(0, ge=0)
+    frames: int = limit(2000, ge=1)
+    sequence_length: int = limit(20, ge=1)
+    fps: tuple[float, float] = limit((10.0, 25.0), gt=0)
+    size: int = limit(256, ge=16)
+    body: str = limit("mesh", choices=('mesh', 'capsule'))
+    occlusion_threshold: float = limit(0.30, gt=0)
+    val_fraction: float = limit(0.25, ge=0, le=1)
+    person_offset: float = limit(0.25, ge=0)
+    jpeg_quality: int = limit(90, ge=0, le=100)
     depth: bool = False
     rig: RigConfig = field(default_factory=RigConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_order(self, "fps")
 
 
 # Named rigs for ``--rig NAME`` (anything else is read as a TOML/YAML file of RigConfig fields).

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from adafuse.config.base import Checked, limit
+
 
 @dataclass(frozen=True)
-class WeightNetConfig:
+class WeightNetConfig(Checked):
     """Sizes of the adaptive weight network (paper Section 4), far smaller than the official 1.02 M-param one.
 
     Attributes:
@@ -19,17 +21,17 @@ class WeightNetConfig:
         hidden: widths of the first two of the three fully connected layers of the head.
     """
 
-    features: str = "both"
-    appearance_channels: tuple[int, int] = (8, 16)
-    appearance_dim: int = 32
-    appearance_pool: int = 2
-    geometry_dim: int = 32
-    geometry_scale_px: float = 2.0
-    hidden: tuple[int, int] = (64, 32)
+    features: str = limit("both", choices=('both', 'appearance', 'geometry'))
+    appearance_channels: tuple[int, int] = limit((8, 16), ge=1)
+    appearance_dim: int = limit(32, ge=1)
+    appearance_pool: int = limit(2, ge=1)
+    geometry_dim: int = limit(32, ge=1)
+    geometry_scale_px: float = limit(2.0, gt=0)
+    hidden: tuple[int, int] = limit((64, 32), ge=1)
 
 
 @dataclass(frozen=True)
-class FusionConfig:
+class FusionConfig(Checked):
     """Fusion defaults (official values where the official code has one).
 
     Attributes:
@@ -53,15 +55,15 @@ class FusionConfig:
         weightnet: sizes of the adaptive weight network.
     """
 
-    lam: float = 0.5
-    threshold: float = 0.01
-    temperature: float = 0.05
-    sigma: float = 2.0
-    window_sigmas: float = 2.5
-    n_lines: int = 512
-    cell_min_value: float = 0.01
-    max_cells: int = 256
-    pair_chunk: int = 64
+    lam: float = limit(0.5, ge=0)
+    threshold: float = limit(0.01, ge=0, lt=1)
+    temperature: float = limit(0.05, gt=0)
+    sigma: float = limit(2.0, gt=0)
+    window_sigmas: float = limit(2.5, gt=0)
+    n_lines: int = limit(512, ge=1)
+    cell_min_value: float = limit(0.01, ge=0, le=1)
+    max_cells: int = limit(256, ge=1)
+    pair_chunk: int = limit(64, ge=1)
     exact: bool = False
-    backend: str = "auto"
+    backend: str = limit("auto", choices=('auto', 'torch', 'numba'))
     weightnet: WeightNetConfig = field(default_factory=WeightNetConfig)

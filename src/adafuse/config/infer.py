@@ -4,6 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from adafuse.config.base import Checked, limit
+from adafuse.errors import ConfigError
+
+METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
+PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -24,7 +30,7 @@ class FilterConfig:
 
 
 @dataclass(frozen=True)
-class InferConfig:
+class InferConfig(Checked):
     """Settings of one inference run.
 
     method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
@@ -59,29 +65,69 @@ class InferConfig:
     seed: RANSAC sampling seed.
     """
 
-    method: str = "auto"
+    method: str = limit("auto", choices=METHODS)
     skeleton: str = "auto"
-    person: str = "multiview"
-    association_max_px: float = 60.0
-    min_confidence: float = 0.3
-    heatmap_size: tuple[int, int] = (64, 64)
-    sigma: float = 2.0
-    box_padding: float = 1.25
-    batch_size: int = 8
-    fps: float | None = None
-    triangulation_weights: str = "confidence"
-    ransac_threshold_px: float = 20.0
-    world_up: str = "z"
-    overlays: int = 4
+    person: str = limit("multiview", choices=PERSON_SELECTIONS)
+    association_max_px: float = limit(60.0, gt=0)
+    min_confidence: float = limit(0.3, ge=0, le=1)
+    heatmap_size: tuple[int, int] = limit((64, 64), ge=8)
+    sigma: float = limit(2.0, gt=0)
+    box_padding: float = limit(1.25, gt=0)
+    batch_size: int = limit(8, ge=1)
+    fps: float | None = limit(None, gt=0)
+    triangulation_weights: str = limit("confidence", choices=('confidence', 'usable'))
+    ransac_threshold_px: float = limit(20.0, gt=0)
+    world_up: str = limit("z", choices=('z', 'y'))
+    overlays: int = limit(4, ge=0)
     overlay_video: bool = False
     plot: bool = True
     frames: tuple[int, int] | None = None
     weights: str | None = None
-    detector_every: int = 0
+    detector_every: int = limit(0, ge=0)
     device: str = "cpu"
-    seed: int = 0
+    seed: int = limit(0, ge=0)
     filter: FilterConfig = field(default_factory=FilterConfig)
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.frames is not None and self.frames[0] > self.frames[1]:
+            raise ConfigError(f"InferConfig.frames must be (first, last) with first <= last, got {self.frames!r}")
 
-METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
-PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
+
+
+
+def check_filter(filter: FilterConfig, fps: float) -> None:
+    """Rules of the temporal filter that need the frame rate (call once fps is known, before any work).
+
+    A Butterworth filter needs an even order >= 2 and 0 < cutoff_hz < fps / 2 (the Nyquist frequency: above it
+    the filter design fails or smooths nothing); interp_max_gap >= 0.
+    """
+    if not fps > 0:
+        raise ConfigError(f"fps must be > 0, got {fps!r}")
+    if filter.interp_max_gap < 0:
+        raise ConfigError(f"filter.interp_max_gap must be >= 0, got {filter.interp_max_gap!r}")
+    if filter.type != "butterworth":
+        return
+    if filter.order < 2 or filter.order % 2:
+        raise ConfigError(f"filter.order must be even and >= 2 (zero-lag Butterworth), got {filter.order!r}")
+    if not 0 < filter.cutoff_hz < fps / 2:
+        raise ConfigError(f"filter.cutoff_hz must be > 0 and below half the frame rate ({fps / 2:g} Hz at {fps:g} "
+                          f"fps), got {filter.cutoff_hz!r}")
+
+
+def check_device(device: str) -> None:
+    """A torch device name that exists here (``cuda`` without CUDA, ``mps`` without MPS, ``gpu`` are errors)."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ConfigError(f"device {device!r} is not a torch device (cpu, cuda, cuda:1, mps)") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ConfigError(f"device {device!r}: CUDA is not available here; use --device cpu")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ConfigError(f"device {device!r}: only {torch.cuda.device_count()} CUDA device(s) here")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"device {device!r}: MPS is not available here; use --device cpu")
+    if dev.type not in ("cpu", "cuda", "mps"):
+        raise ConfigError(f"device {device!r}: only cpu, cuda and mps are supported")

@@ -89,6 +89,14 @@ def fuse_methods(
     B, V, J, h, w = heatmaps.shape
     if not isinstance(cams_hm, Cameras) or tuple(cams_hm.shape) != (B, V):
         raise ShapeError(f"cams_hm must be Cameras of shape (B, V) = {(B, V)}, got {getattr(cams_hm, 'shape', None)}")
+    # heatmap cameras of another size (e.g. the full-image cameras) move every epipolar line: refuse, do not guess
+    size = torch.tensor([w, h], dtype=cams_hm.size.dtype, device=cams_hm.size.device)
+    off = (cams_hm.size - size).abs().amax(-1) > 0.5  # (B, V)
+    if bool(off.any()):
+        b, v = (int(i) for i in torch.nonzero(off)[0])
+        cw, ch = (float(x) for x in cams_hm.size[b, v])
+        raise ShapeError(f"heatmaps are {w}x{h} but heatmap camera (frame {b}, view {v}) is {cw:g}x{ch:g}: pass "
+                         "cams.transform_image(affine, (w, h))")
     if "adafuse" in names and weight_net is None:
         raise ConfigError("fusion method 'adafuse' needs weight_net (an adafuse.fusion.WeightNet)")
     F, valid = fundamental_matrices(cams_hm)

@@ -152,6 +152,8 @@ def read_trc(path: str | Path) -> tuple[np.ndarray, list[str], float]:
 # ANALOG), then for every frame and point four float32 (x, y, z, residual); residual -1 marks a missing point.
 
 _INTEL = 84
+# POINT:X_SCREEN, Y_SCREEN per up axis of the written points (Y up: Pose2Sim's own declaration)
+C3D_SCREEN_AXES = {"y": ("+Z", "+Y"), "z": ("+X", "+Z")}
 
 
 def _param(name: str, group_id: int, dtype: int, dims: Sequence[int], data: bytes, desc: str = "") -> bytes:
@@ -177,17 +179,20 @@ def _char_param(name: str, gid: int, strings: Sequence[str], desc: str = "") -> 
 
 def write_c3d(
     path: str | Path, joints: np.ndarray, names: Sequence[str], fps: float, first_frame: int = 1,
-    up: str = "z", units: str = "mm",
+    up: str = "y", units: str = "mm",
 ) -> Path:
-    """Write a C3D file with one 3D point per joint (float format, no analog data).
+    """Write a C3D file with one 3D point per joint (float format, no analog data), its axes declared.
+
+    With the default ``up="y"`` the points are in the same axes as ``write_trc``'s (Pose2Sim's convention, Y up)
+    and POINT:X_SCREEN / Y_SCREEN say ``+Z`` / ``+Y``, exactly as Pose2Sim's own C3D export (``convert_to_c3d``
+    in Pose2Sim 0.8.4 ``common.py``) declares them; ``up="z"`` keeps the Z-up world and declares ``+X`` / ``+Z``.
 
     Args:
         joints: (T, J, 3) metres; NaN = missing (residual -1, coordinates 0).
         names: J point labels (at most 32 characters each).
         fps: point rate.
         first_frame: number of the first frame (1-based in C3D).
-        up: ``"z"`` keeps the world axes (C3D viewers and OpenSim's C3D reader expect Z-up labs); ``"y"`` writes
-            ``to_y_up``.
+        up: ``"y"`` writes ``to_y_up`` of a Z-up world (as the TRC); ``"z"`` keeps the world axes.
         units: ``"mm"`` (the C3D habit) or ``"m"``; recorded in POINT:UNITS.
     """
     joints = _check(joints, names)
@@ -198,6 +203,7 @@ def write_c3d(
         raise ShapeError(f"C3D holds at most 65535 frames and points, got {T} frames of {J}")
     pts = (to_y_up(joints) if up == "y" else joints) * (1000.0 if units == "mm" else 1.0)
     scale = -1.0  # negative: float data
+    x_screen, y_screen = C3D_SCREEN_AXES[up]
 
     def build(data_start: int) -> bytes:
         items = [
@@ -208,6 +214,8 @@ def write_c3d(
             _param("DATA_START", 1, 2, (), struct.pack("<h", data_start), "first block of point data"),
             _param("FRAMES", 1, 2, (), struct.pack("<H", T), "number of frames"),
             _char_param("UNITS", 1, [units], "units of the point coordinates"),
+            _char_param("X_SCREEN", 1, [x_screen], "axis pointing right on screen"),
+            _char_param("Y_SCREEN", 1, [y_screen], "axis pointing up on screen"),
             _char_param("LABELS", 1, [n[:32] for n in names], "point labels"),
             _char_param("DESCRIPTIONS", 1, ["adafuse joint"] * J, "point descriptions"),
             _group("ANALOG", 2, "analog channels"),

@@ -52,9 +52,42 @@ def test_c3d_read_back_by_the_c3d_package(tmp_path):
             frames = np.stack([pts for _, pts, _ in r.read_frames()])
     assert frames.shape == (6, 5, 5)
     ok = np.isfinite(x).all(-1)
-    np.testing.assert_allclose(frames[..., :3][ok], 1000 * x[ok], rtol=1e-6, atol=1e-3)
+    np.testing.assert_allclose(frames[..., :3][ok], 1000 * x[..., [1, 2, 0]][ok], rtol=1e-6, atol=1e-3)  # Y up
     assert frames[2, 1, 3] == -1  # missing point: residual -1
     assert (frames[..., 3][ok] >= 0).all()
+
+
+def _c3d_points_and_axes(path):
+    c3d = pytest.importorskip("c3d")
+    import warnings
+
+    with open(path, "rb") as f, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = c3d.Reader(f)
+        axes = tuple(r.get(f"POINT:{k}").string_value.strip() for k in ("X_SCREEN", "Y_SCREEN"))
+        pts = np.stack([p[:, :3] for _, p, _ in r.read_frames()])
+    return pts, axes
+
+
+@pytest.mark.parametrize("up, axes", [("y", ("+Z", "+Y")), ("z", ("+X", "+Z"))])
+def test_c3d_declares_its_axes_and_matches_the_trc(tmp_path, up, axes):
+    """One run's TRC and C3D hold the same coordinates (bad input: the C3D was Z-up beside a Y-up TRC and
+    declared no axes); Y up is Pose2Sim's own POINT:X_SCREEN = +Z, Y_SCREEN = +Y."""
+    x = trajectory()
+    trc, _, _ = export.read_trc(export.write_trc(tmp_path / "a.trc", x, NAMES, 30.0, up=up, units="mm"))
+    pts, got = _c3d_points_and_axes(export.write_c3d(tmp_path / "a.c3d", x, NAMES, 30.0, up=up))
+    assert got == axes
+    ok = np.isfinite(x).all(-1)
+    np.testing.assert_allclose(pts[ok], trc[ok], rtol=1e-6, atol=1e-3)
+
+
+def test_c3d_default_is_the_trc_default(tmp_path):
+    x = trajectory()
+    trc, _, _ = export.read_trc(export.write_trc(tmp_path / "a.trc", x, NAMES, 30.0, units="mm"))
+    pts, axes = _c3d_points_and_axes(export.write_c3d(tmp_path / "a.c3d", x, NAMES, 30.0))
+    ok = np.isfinite(x).all(-1)
+    np.testing.assert_allclose(pts[ok], trc[ok], rtol=1e-6, atol=1e-3)
+    assert axes == ("+Z", "+Y")
 
 
 def test_json_and_npz(tmp_path):

@@ -170,3 +170,160 @@ def test_heatmaps_round_trip_through_affine():
     assert float(err.max()) * scale < 0.01  # under 0.01 heatmap cells
     with pytest.raises(ShapeError):
         kp.keypoints_to_heatmaps(pts, conf[..., :3], A, (64, 48))
+
+
+# ---- strict input rules (issue 13: each was a silent wrong number before) ------------------------------------------
+
+def _one_line(exc_info) -> str:
+    msg = str(exc_info.value)
+    assert "\n" not in msg and len(msg) < 400, msg
+    return msg
+
+
+def _frame(d, name, x=1.0, K=25):
+    d.mkdir(exist_ok=True)
+    (d / name).write_text(json.dumps({"people": [{"pose_keypoints_2d": [x, 0, 1] * K}]}))
+
+
+@pytest.mark.parametrize("stray", ["cam01_keypoints.json", "cam01.0003b.json", "notes.json", "cam01.0003 (copy).json"])
+def test_stray_file_is_named_not_renumbered(tmp_path, stray):
+    """A file whose frame number is unclear was renumbered by file order (frames shifted by one, 3D 8-35 mm off)."""
+    d = tmp_path / "cam01_json"
+    for f in range(1, 6):
+        _frame(d, f"cam01.{f:04d}.json", f)
+    _frame(d, stray, 99)
+    with pytest.raises(AdafuseError) as e:
+        kp.read_openpose_folder(d)
+    assert stray in _one_line(e)
+
+
+def test_duplicate_frame_number_is_named(tmp_path):
+    d = tmp_path / "cam01_json"
+    for f in range(1, 4):
+        _frame(d, f"cam01_{f:06d}_keypoints.json", f)
+    _frame(d, "cam01_3_keypoints.json", 3)  # same pattern, frame 3 twice (zero padding differs)
+    with pytest.raises(AdafuseError, match="frame 3 is given by several files") as e:
+        kp.read_openpose_folder(d)
+    assert "cam01_3_keypoints.json" in _one_line(e) and "cam01_000003_keypoints.json" in _one_line(e)
+
+
+def test_frame_numbers_are_the_names_not_the_order(tmp_path):
+    d = tmp_path / "c"
+    for f in (7, 3, 12):  # gaps kept, never 0, 1, 2
+        _frame(d, f"c_{f}.json", f)
+    frames, numbers = kp.read_openpose_folder(d)
+    assert numbers == [3, 7, 12] and [int(f[0, 0, 0]) for f in frames] == [3, 7, 12]
+
+
+def test_empty_person_entry_is_skipped_not_the_camera(tmp_path):
+    """Pose2Sim's multi-person demo has ``"pose_keypoints_2d": []``: it dropped all of cam01 with a wrong message."""
+    p = tmp_path / "f.json"
+    b = [10, 20, 0.9] * 25
+    p.write_text(json.dumps({"people": [{"pose_keypoints_2d": []}, {"pose_keypoints_2d": b}]}))
+    arr = kp.read_openpose_json(p)
+    assert arr.shape == (1, 25, 3) and arr[0, 0, 0] == 10
+    p.write_text(json.dumps({"people": [{"pose_keypoints_2d": []}]}))
+    assert kp.read_openpose_json(p, 25).shape == (0, 25, 3)
+
+
+def test_person_keypoint_count_message_names_both_persons(tmp_path):
+    p = tmp_path / "f.json"
+    p.write_text(json.dumps({"people": [{"pose_keypoints_2d": []}, {"pose_keypoints_2d": [1, 2, 1] * 25},
+                                        {"pose_keypoints_2d": [1, 2, 1] * 17}]}))
+    with pytest.raises(AdafuseError) as e:
+        kp.read_openpose_json(p)
+    assert "person 2 has 17 keypoints, person 1 has 25" in _one_line(e)
+
+
+@pytest.mark.parametrize("content, match", [
+    ('{"people": [{"pose_keypoints_2d": ["1", 2, 3]}]}', "not a flat list of numbers"),
+    ('{"people": [{"pose_keypoints_2d": [[1, 2, 3]]}]}', "not a flat list of numbers"),
+    ('{"people": [{"pose_keypoints_2d": [true, 2, 3]}]}', "not a flat list of numbers"),
+    ('{"people": [3]}', "people\\[0\\] is int"),
+    ('{"people": {"a": 1}}', "no 'people' list"),
+    ('[1, 2]', "no 'people' list"),
+    ('{"people": [', "not an OpenPose JSON"),
+    ("[" * 100000, "not an OpenPose JSON"),
+])
+def test_malformed_openpose_json(tmp_path, content, match):
+    p = tmp_path / "f.json"
+    p.write_text(content)
+    with pytest.raises(AdafuseError, match=match) as e:
+        kp.read_openpose_json(p)
+    _one_line(e)
+
+
+def test_binary_openpose_file(tmp_path):
+    p = tmp_path / "f.json"
+    p.write_bytes(b"\xff\xfe\x00\x81" * 10)
+    with pytest.raises(AdafuseError, match="not an OpenPose JSON") as e:
+        kp.read_openpose_json(p)
+    _one_line(e)
+
+
+def test_non_finite_keypoints_become_missing(tmp_path):
+    p = tmp_path / "f.json"
+    p.write_text('{"people": [{"pose_keypoints_2d": [NaN, 2, 1, 3, Infinity, 1, 5, 6, 1]}]}')
+    arr = kp.read_openpose_json(p)
+    assert (arr[0, :2, 2] == 0).all() and np.isnan(arr[0, :2, :2]).all() and arr[0, 2, 2] == 1
+
+
+# ---- NumPy layout --------------------------------------------------------------------------------------------------
+
+def test_numpy_v_t_k_3_refused_with_a_hint(tmp_path):
+    """A (V, T, K, 3) array was read as V frames of T cameras (a misleading skeleton message or a 3.7 KB line)."""
+    a = np.random.default_rng(0).uniform(size=(4, 300, 25, 3))  # 4 cameras, 300 frames
+    np.save(tmp_path / "vt.npy", a)
+    with pytest.raises(ShapeError, match="swapaxes") as e:
+        kp.load_numpy_input([tmp_path / "vt.npy"], n_cameras=4)
+    _one_line(e)
+    with pytest.raises(ShapeError, match="swapaxes"):  # even without the calibration: no rig has 300 cameras
+        kp.load_numpy_input([tmp_path / "vt.npy"])
+    np.save(tmp_path / "few.npy", a[:, :2])  # (4, 2, K, 3) with 4 cameras: 2 of the 4 cameras
+    with pytest.raises(ShapeError, match="2 of the 4 cameras"):
+        kp.load_numpy_input([tmp_path / "few.npy"], n_cameras=4)
+    good = kp.load_numpy_input([tmp_path / "few.npy"], n_cameras=2)  # 4 frames of 2 cameras is fine
+    assert good.keypoints.shape == (4, 2, 25, 3)
+
+
+def test_numpy_joint_names_read_from_npz(tmp_path):
+    a = np.random.default_rng(0).uniform(size=(5, 3, 4, 3))
+    names = np.array(["Nose", "LEye", "REye", "Neck"])
+    np.savez(tmp_path / "k.npz", keypoints=a, joint_names=names)
+    got = kp.load_numpy_input([tmp_path / "k.npz"])
+    assert got.joint_names == tuple(names) and got.keypoints.shape == (5, 3, 4, 3)
+    np.savez(tmp_path / "bad.npz", keypoints=a, joint_names=names[:3])
+    with pytest.raises(ShapeError, match="joint_names has 3 names"):
+        kp.load_numpy_input([tmp_path / "bad.npz"])
+    np.savez(tmp_path / "num.npz", keypoints=a, joint_names=np.arange(4))
+    with pytest.raises(AdafuseError, match="joint_names must be a 1-D array of strings"):
+        kp.load_numpy_input([tmp_path / "num.npz"])
+
+
+@pytest.mark.parametrize("shape", [(5, 3, 17, 2), (5, 17), (0, 3, 17, 3), (5, 3, 0, 3)])
+def test_numpy_bad_shapes_one_line(tmp_path, shape):
+    np.save(tmp_path / "a.npy", np.zeros(shape))
+    with pytest.raises(ShapeError) as e:
+        kp.load_numpy_input([tmp_path / "a.npy"])
+    _one_line(e)
+
+
+def test_numpy_per_camera_shapes_disagree_one_line(tmp_path):
+    for v in range(40):
+        np.save(tmp_path / f"c{v}.npy", np.zeros((5 + v, 17, 3)))
+    with pytest.raises(ShapeError, match="disagree") as e:
+        kp.load_numpy_input(sorted(tmp_path.glob("*.npy")))
+    _one_line(e)
+
+
+@pytest.mark.parametrize("write", [
+    lambda p: p.write_bytes(b"garbage" * 10),
+    lambda p: np.save(p, np.array(["a", "b"])),
+    lambda p: np.save(p, np.array([{"a": 1}], dtype=object), allow_pickle=True),
+])
+def test_numpy_unreadable_files(tmp_path, write):
+    p = tmp_path / "a.npy"
+    write(p)
+    with pytest.raises(AdafuseError) as e:
+        kp.load_numpy_input([p])
+    _one_line(e)

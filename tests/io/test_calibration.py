@@ -217,3 +217,178 @@ def test_aniposelib_interop():
     proj = ours.project(X.expand(4, -1, 3))
     expected = torch.tensor(ref["projections"], dtype=torch.float64).reshape(proj.shape)
     torch.testing.assert_close(proj, expected, atol=1e-8, rtol=0)
+
+
+# ---- calibration sanity (issue 13: each loaded without a word, or gave a traceback) ---------------------------------
+
+def _one_line(exc_info) -> str:
+    msg = str(exc_info.value)
+    assert "\n" not in msg and len(msg) < 400, msg
+    return msg
+
+
+def _toml_with(tmp_path, cam: int, key: str, value) -> Path:
+    """A Pose2Sim TOML of ``rig(3)`` with ``key`` of the cam-th camera set to ``value`` (any JSON value)."""
+    import json
+    import tomllib
+
+    p = tmp_path / "calib.toml"
+    save_calibration(rig(3), p)
+    data = tomllib.loads(p.read_text())
+    tables = [k for k, v in data.items() if isinstance(v, dict) and k != "metadata"]
+    data[tables[cam]][key] = value
+    lines = []
+    for table, body in data.items():
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in body.items()]  # JSON arrays and strings are TOML
+    p.write_text("\n".join(lines) + "\n")
+    return p
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("matrix", [[-1000.0, 0.0, 640.0], [0.0, 990.0, 360.0], [0.0, 0.0, 1.0]], "focal length .* must be > 0"),
+    ("matrix", [[1000.0, 0.0, 640.0], [0.0, -990.0, 360.0], [0.0, 0.0, 1.0]], "focal length .* must be > 0"),
+    ("size", [0.0, 0.0], "image size 0x0 must be > 0"),
+    ("size", [-1280.0, 720.0], "image size -1280x720 must be > 0"),
+    ("matrix", [["1000", 0.0, 640.0], [0.0, 990.0, 360.0], [0.0, 0.0, 1.0]], "matrix"),
+    ("size", [1280.0, True], "size"),
+    ("rotation", [0.1, "x", 0.3], "rotation"),
+    ("translation", [0.1, 0.2], "translation"),
+])
+def test_degenerate_camera_is_named(tmp_path, key, value, match):
+    p = _toml_with(tmp_path, 1, key, value)
+    with pytest.raises(CalibrationError, match=match) as e:
+        load_calibration(p)
+    assert "c1" in _one_line(e) or key in _one_line(e)
+
+
+def test_duplicate_camera_names(tmp_path):
+    p = _toml_with(tmp_path, 2, "name", "c0")
+    with pytest.raises(CalibrationError, match="name 'c0' is used by several cameras") as e:
+        load_calibration(p)
+    _one_line(e)
+
+
+def test_coincident_cameras(tmp_path):
+    """``calib show`` printed "min baseline 2.07 m" for two cameras at one place."""
+    cams = rig(3)
+    C = cams.centers()
+    t1 = -(cams.R[1] @ C[0])  # camera 1 moved onto camera 0's centre, its rotation kept
+    cams = Cameras.create(cams.K, cams.R, torch.stack([cams.t[0], t1, cams.t[2]]), cams.dist, cams.size, cams.names)
+    p = tmp_path / "calib.toml"
+    save_calibration(cams, p)
+    with pytest.raises(CalibrationError, match="cameras 'c0' and 'c1' are at one place") as e:
+        load_calibration(p)
+    _one_line(e)
+
+
+def test_rotation_not_orthonormal(tmp_path):
+    cams = rig(2)
+    official = cameras_to_official(cams)
+    first = next(iter(official))
+    official[first]["R"] = (np.asarray(official[first]["R"]) * 1.5).tolist()
+    p = tmp_path / "calib.json"
+    import json
+
+    p.write_text(json.dumps(official))
+    with pytest.raises(CalibrationError) as e:
+        load_calibration(p)
+    assert "rotation" in _one_line(e).lower() or "orthonormal" in _one_line(e).lower()
+
+
+def test_binary_file_named_toml(tmp_path):
+    p = tmp_path / "calib.toml"
+    p.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(CalibrationError, match="not a text file") as e:
+        load_calibration(p)
+    _one_line(e)
+
+
+@pytest.mark.parametrize("field, value", [("fx", "1000"), ("fy", None), ("size", "1280"), ("cx", [1, 2]),
+                                          ("fx", True), ("fx", [[1000.0, 2.0]])])
+def test_json_calibration_with_a_string_focal_length(tmp_path, field, value):
+    import json
+
+    official = cameras_to_official(rig(2))
+    first = next(iter(official))
+    cam = official[first]
+    if value is None:
+        del cam[field]
+    else:
+        cam[field] = value
+    p = tmp_path / "calib.json"
+    p.write_text(json.dumps(official))
+    with pytest.raises(CalibrationError, match=field) as e:
+        load_calibration(p)
+    _one_line(e)
+
+
+# ---- fuzzing: every reader either parses or raises CalibrationError in one line ------------------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_TOKENS = st.sampled_from(['"x"', "", "-1", "0", "1e400", "nan", "true", "[]", "[1, 2]", "{", "]", '"', "-0.0",
+                           "999999999999999999999", "\\u0000", "<", ">", "=", "/>", "&amp;", "&x;"])
+
+
+def _mutate(text: str, data) -> str:
+    """Replace, delete or insert a few tokens of a valid file at random places (or cut it short)."""
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(text)))
+        j = min(len(text), i + data.draw(st.integers(0, 12)))
+        text = text[:i] + data.draw(_TOKENS) + text[j:]
+    if data.draw(st.booleans()):
+        text = text[: data.draw(st.integers(0, len(text)))]
+    return text
+
+
+def _parses_or_one_line_error(path: Path) -> None:
+    try:
+        cams = load_calibration(path)
+    except CalibrationError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 600, str(exc)
+        return
+    assert isinstance(cams, Cameras) and torch.isfinite(cams.K).all()
+
+
+def _valid_texts() -> dict[str, str]:
+    import json
+
+    cams = rig(3)
+    official = json.dumps(cameras_to_official(cams))
+    toml = P2S_TOML.read_text()
+    return {"calib.toml": toml, "calib.json": official, "Calib.qca.txt": QCA.read_text()}
+
+
+_VALID = _valid_texts()
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(sorted(_VALID)), data=st.data())
+def test_fuzz_text_calibrations(tmp_path, name, data):
+    p = tmp_path / name
+    p.write_text(_mutate(_VALID[name], data))
+    _parses_or_one_line_error(p)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(["calib.toml", "calib.json", "Calib.qca.txt", "intri.yml"]), blob=st.binary(max_size=300))
+def test_fuzz_binary_calibrations(tmp_path, name, blob):
+    (tmp_path / "intri.yml").write_bytes(blob)
+    (tmp_path / "extri.yml").write_bytes(blob[::-1])
+    p = tmp_path / name
+    p.write_bytes(blob)
+    _parses_or_one_line_error(p)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_fuzz_easymocap(tmp_path, data):
+    cams = rig(2)
+    d = tmp_path / "em"
+    d.mkdir(exist_ok=True)
+    save_calibration(cams, d, "easymocap")
+    f = d / data.draw(st.sampled_from(["intri.yml", "extri.yml"]))
+    f.write_text(_mutate(f.read_text(), data))
+    _parses_or_one_line_error(d)

@@ -53,7 +53,15 @@ def natural_key(s: str) -> list:
 
 
 # ---- small validated accessors ---------------------------------------------------------------------------------------
+def _has_bool(value: Any) -> bool:
+    if isinstance(value, (list, tuple)):
+        return any(_has_bool(v) for v in value)
+    return isinstance(value, (bool, np.bool_))
+
+
 def _num_array(value: Any, shape: tuple[int, ...], where: str, what: str) -> np.ndarray:
+    if _has_bool(value):  # [1280, true] would become [1280, 1] without a word
+        raise CalibrationError(f"{where}: expected {what} (numbers), got {str(value)[:80]}")
     try:
         arr = np.asarray(value)
     except (TypeError, ValueError):
@@ -251,9 +259,11 @@ def _easymocap_paths(path: Path) -> tuple[Path, Path]:
 def _fs_open(path: Path):
     import cv2
 
+    if path.stat().st_size == 0:
+        raise CalibrationError(f"{path}: empty file (expected an OpenCV FileStorage YAML file)")
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:  # SystemError: cv2 raising from its constructor
         raise CalibrationError(
             f"{path}: not a readable OpenCV FileStorage YAML file: {str(exc).strip().splitlines()[-1]}"
         ) from None
@@ -289,6 +299,16 @@ def _fs_names(fs, path: Path) -> list[str]:
 
 
 def read_easymocap(path: Path) -> Cameras:
+    import cv2
+
+    try:
+        return _read_easymocap(path)
+    except (cv2.error, SystemError) as exc:  # a hostile file can still trip OpenCV's parser on a node
+        last = str(exc).strip().splitlines()[-1][:160] if str(exc).strip() else type(exc).__name__
+        raise CalibrationError(f"{path}: not a readable EasyMocap calibration ({last})") from None
+
+
+def _read_easymocap(path: Path) -> Cameras:
     intri, extri = _easymocap_paths(path)
     fi, fe = _fs_open(intri), _fs_open(extri)
     names = _fs_names(fi, intri)

@@ -137,7 +137,11 @@ def test_describe():
         ),
         (
             "[cam_1]\nmatrix = [[0, 0, 0], [0, 1, 0], [0, 0, 1]]\ndistortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 0]\n",
-            "K is singular",
+            r"focal length \(0, 1\) px must be > 0",
+        ),
+        (
+            "[cam_1]\nmatrix = [[1, 1, 0], [0, 0, 0], [0, 0, 1]]\ndistortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 0]\n",
+            "focal length",
         ),
         ("[cam_1\nname = 1", "not valid TOML"),
         ("[metadata]\nerror = 0\n", r"expected \[cam_N\] tables"),

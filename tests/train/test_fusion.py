@@ -184,3 +184,13 @@ def test_joint_finetuning_trains_backbone_with_frozen_bn(tmp_path):
     assert stats and all(torch.equal(before[k], tuned[k]) for k in stats)  # BN statistics frozen
     with pytest.raises(ConfigError, match="SimpleBaseline"):
         TF.train(FusionTrainConfig(finetune_backbone=True, backbone="gt-noisy", out=str(tmp_path / "x")), progress=False)
+
+
+@pytest.mark.parametrize("changes, match", [({"min_visible_views": 99}, "min_visible_views = 99 but the dataset has 4"),
+                                            ({"min_views": 5}, "min_views must be 0 .* or 2..4")])
+def test_settings_the_dataset_cannot_meet_are_refused_before_training(cache, tmp_path, changes, match):
+    """min_visible_views = 99 trained on loss 0.0 and wrote a weight net (exit 0)."""
+    cfg = FusionTrainConfig(out=str(tmp_path / "run"), epochs=1, batch_size=4, val_frames=0, **changes)
+    with pytest.raises(ConfigError, match=match):
+        TF.train_from_caches(cfg, cache, None, progress=False)
+    assert not (tmp_path / "run").exists()

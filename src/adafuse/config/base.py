@@ -94,6 +94,9 @@ def check_fields(cfg: Any) -> None:
         where = f"{cls.__name__}.{f.name}"
         if not _type_ok(value, hint):
             raise ConfigError(f"{where}: expected {_hint_name(hint)}, got {value!r}")
+        items = value if isinstance(value, (tuple, list)) else (value,)
+        if any(isinstance(v, numbers.Real) and not np.isfinite(v) for v in items):
+            raise ConfigError(f"{where} must be finite, got {value!r}")  # TOML's nan/inf: NaN cameras or losses
         lim = f.metadata.get("limit")
         if lim is None or value is None:
             continue

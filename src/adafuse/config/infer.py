@@ -12,7 +12,7 @@ PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
 
 
 @dataclass(frozen=True)
-class FilterConfig:
+class FilterConfig(Checked):
     """Temporal post-processing of the 3D joints (after triangulation, per joint coordinate).
 
     type: ``"none"`` or ``"butterworth"`` (zero-lag, as Pose2Sim: order/2 forwards and backwards).
@@ -22,11 +22,11 @@ class FilterConfig:
     interp_kind: ``"cubic"`` (Pose2Sim's default) or ``"linear"``.
     """
 
-    type: str = "none"
-    order: int = 4
-    cutoff_hz: float = 6.0
-    interp_max_gap: int = 10
-    interp_kind: str = "cubic"
+    type: str = limit("none", choices=("none", "butterworth"))
+    order: int = limit(4, ge=2)  # even: checked by check_filter with the frame rate
+    cutoff_hz: float = limit(6.0, gt=0)
+    interp_max_gap: int = limit(10, ge=0)
+    interp_kind: str = limit("cubic", choices=("cubic", "linear"))
 
 
 @dataclass(frozen=True)
@@ -92,8 +92,6 @@ class InferConfig(Checked):
         super().__post_init__()
         if self.frames is not None and self.frames[0] > self.frames[1]:
             raise ConfigError(f"InferConfig.frames must be (first, last) with first <= last, got {self.frames!r}")
-
-
 
 
 def check_filter(filter: FilterConfig, fps: float) -> None:

@@ -109,17 +109,17 @@ def check_cameras(cams: Cameras, where: str | Path) -> Cameras:
         where: the file, for the message.
     """
     names = _cam_names(cams)
-    try:
-        cams.validate()
-    except CalibrationError as exc:
-        raise CalibrationError(f"{where}: {exc}") from None
-    for i, name in enumerate(names):
+    for i, name in enumerate(names):  # before validate(): "focal length 0" says more than "K is singular"
         fx, fy = float(cams.K[i, 0, 0]), float(cams.K[i, 1, 1])
         if not (fx > 0 and fy > 0):
             raise CalibrationError(f"{where}: camera {name!r}: focal length ({fx:g}, {fy:g}) px must be > 0")
         w, h = (float(v) for v in cams.size[i])
         if not (w > 0 and h > 0):
             raise CalibrationError(f"{where}: camera {name!r}: image size {w:g}x{h:g} must be > 0")
+    try:
+        cams.validate()
+    except CalibrationError as exc:
+        raise CalibrationError(f"{where}: {exc}") from None
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise CalibrationError(f"{where}: camera name {twice[0]!r} is used by several cameras; names must be unique")
@@ -144,11 +144,7 @@ def _build(path: Path, names, K, R, t, dist, size) -> Cameras:
         names,
         validate=False,
     )
-    try:
-        cams.validate()
-    except CalibrationError as exc:
-        raise CalibrationError(f"{path}: {exc}") from None
-    return cams
+    return check_cameras(cams, path)
 
 
 def _write_atomic(path: Path, write: Callable[[Path], None]) -> None:
@@ -462,6 +458,8 @@ def cameras_from_official(cams: dict | list, where: str = "cameras", scale: floa
             cs.append(_num_array(np.ravel(c["c"]), (2,), f"{at}.c", "cx, cy"))
         else:
             raise CalibrationError(f"{at}: keys 'fx', 'fy', 'cx', 'cy' (or 'f', 'c') missing")
+        if not (fs[-1] > 0).all():  # before the K check, which would only say "singular"
+            raise CalibrationError(f"{at}: focal length ({fs[-1][0]:g}, {fs[-1][1]:g}) px must be > 0")
         ks.append(_num_array(np.ravel(c.get("k", [0, 0, 0])), (3,), f"{at}.k", "radial k1, k2, k3"))
         ps.append(_num_array(np.ravel(c.get("p", [0, 0])), (2,), f"{at}.p", "tangential p1, p2"))
         if "size" in c:
@@ -576,8 +574,8 @@ def load_calibration(path: str | Path, format: str | None = None) -> Cameras:
         cams = _READERS[fmt](path)
     except CalibrationError:
         raise
-    except (ValueError, TypeError, KeyError, IndexError, AttributeError, OSError) as exc:
-        # the readers check every field they know; this catches what a hostile file still finds (one line)
+    except (ValueError, TypeError, LookupError, AttributeError, OSError) as exc:  # LookupError: also an XML
+        # declaration naming an unknown encoding; the readers check every field they know; this catches what a hostile file still finds (one line)
         msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
         raise CalibrationError(f"{path}: not a readable {fmt} calibration ({msg})") from None
     return check_cameras(cams, path)

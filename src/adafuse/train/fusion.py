@@ -43,7 +43,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from adafuse.config import config_to_dict, load_config, merge_config
-from adafuse.config.train import EvalConfig, FusionTrainConfig
+from adafuse.config.train import EvalConfig, FusionTrainConfig, check_views
 from adafuse.errors import AdafuseError, ConfigError
 from adafuse.eval.cache import (
     GT_NOISY, PRETRAINED, CachedBatch, FrameCache, backbone_predictor, cache_folder, cached_split,
@@ -200,6 +200,10 @@ class CacheSource:
     def __len__(self) -> int:
         return len(self.cache)
 
+    @property
+    def num_views(self) -> int:
+        return self.cache.num_views
+
     def batch(self, idx: Tensor) -> CachedBatch:
         return self.cache.batch(idx)
 
@@ -229,6 +233,10 @@ class FinetuneSource:
 
     def __len__(self) -> int:
         return len(self.train_set)
+
+    @property
+    def num_views(self) -> int:
+        return int(self.train_set[0]["cameras"].shape[-1])
 
     def batch(self, idx: Tensor) -> CachedBatch:
         from adafuse.models.crops import crop_boxes, input_to_heatmap
@@ -285,6 +293,7 @@ def view_subset(batch: CachedBatch, min_views: int, gen: torch.Generator) -> Cac
 def train_loop(cfg: FusionTrainConfig, source: Any, resume: bool = False, progress: bool = True) -> dict:
     """The training loop over a frame source (``CacheSource`` or ``FinetuneSource``)."""
     _validate(cfg)
+    check_views(cfg, source.num_views)  # min_visible_views = 99 trained on loss 0.0 and wrote a useless net
     import adafuse.eval.methods  # noqa: F401  (fusion + triangulation: fail now, not after the first epoch)
 
     if cfg.threads > 0:

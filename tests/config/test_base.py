@@ -157,7 +157,6 @@ _VALUES = st.one_of(st.none(), st.booleans(), st.integers(-10**6, 10**6), st.flo
 
 def _leaf_keys(cls, prefix=()):
     for f in dataclasses.fields(cls):
-        t = f.type if isinstance(f.type, type) else None
         sub = f.default_factory() if f.default_factory is not dataclasses.MISSING else None
         if dataclasses.is_dataclass(sub):
             yield from _leaf_keys(type(sub), prefix + (f.name,))

@@ -69,7 +69,7 @@ def test_two_calibrations_of_one_kind_are_refused(tmp_path):
 
 
 def test_no_calibration_and_no_trial(tmp_path):
-    t = _trial(tmp_path / "T")
+    t = _trial(tmp_path / "session" / "participant" / "T")  # the search looks two levels up, not further
     with pytest.raises(AdafuseError, match="no calibration found.*give --calib"):
         find_project(t)
     (tmp_path / "empty" / "pose").mkdir(parents=True)

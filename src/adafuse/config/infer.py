@@ -9,6 +9,7 @@ from adafuse.errors import ConfigError
 
 METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
 PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
+JOINT_SETS = ("input", "occlusion_person")
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,8 @@ class InferConfig(Checked):
 
     method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
         ``heuristicfuse``, ``nofuse`` or ``ransac`` (NoFuse heatmaps, RANSAC triangulation).
+    joints: which joints are reconstructed from 2D keypoints: ``input`` (every keypoint of the input's skeleton,
+        named as it names them) or ``occlusion_person`` (mapped to the paper's 15 joints first).
     skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
         HALPE_26, COCO_17, BLAZEPOSE, OCCLUSION_PERSON).
     person: how one person is chosen per view when several are detected: ``multiview`` (the combination across
@@ -66,6 +69,7 @@ class InferConfig(Checked):
     """
 
     method: str = limit("auto", choices=METHODS)
+    joints: str = limit("input", choices=JOINT_SETS)
     skeleton: str = "auto"
     person: str = limit("multiview", choices=PERSON_SELECTIONS)
     association_max_px: float = limit(60.0, gt=0)

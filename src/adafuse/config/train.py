@@ -8,13 +8,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from adafuse.config.base import Checked, check_order, limit
+from adafuse.config.engine import VIEW_WEIGHTS
 from adafuse.config.fusion import FusionConfig
 from adafuse.errors import ConfigError
 
 
 @dataclass(frozen=True)
 class PseudoBackboneConfig(Checked):
-    """The ``gt-noisy`` pseudo-backbone (NOT a trained network; see ``adafuse.eval.pseudo``).
+    """The ``gt-noisy`` pseudo-backbone (NOT a trained network; see ``adafuse.models.pseudo``).
 
     Amplitudes are heatmap peak values; shifts and jitter are heatmap cells.
     """
@@ -96,6 +97,7 @@ class EvalConfig(Checked):
     ransac_threshold_px: float = limit(0.0, ge=0)  # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)
     ransac_grid_px: tuple[float, ...] = limit((2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 20.0), gt=0)
     ransac_select_frames: int = limit(64, ge=1)  # frames used to pick the threshold (lowest RANSAC MPJPE; favours RANSAC)
+    view_weights: str = limit("usable", choices=VIEW_WEIGHTS)  # adafuse.engine's view-weight rule: the paper's 0/1 rule (or "confidence")
     pckh_t: float = limit(0.5, gt=0)
     pckh_head_fraction: float = limit(0.025, gt=0)  # paper: head length = 2.5% of the box width
     error_groups: int = limit(6, ge=1)  # paper Fig. 12

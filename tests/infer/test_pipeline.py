@@ -89,8 +89,11 @@ def test_numpy_keypoints_and_frame_range(tmp_path):
 def test_match_cameras():
     assert match_cameras(["cam_01", "cam_02"], ["cam02_json", "cam01_json"]) == ([1, 0], "by camera number")
     assert match_cameras(["a", "b"], ["b", "a"]) == ([1, 0], "by name")
-    assert match_cameras(["left", "right"], ["x", "y"])[1] == "by order"
-    with pytest.raises(AdafuseError, match="cannot match"):
+    # never by sorted order (view_a..view_d against cam_1..cam_4 were paired alphabetically, 1.3 m off)
+    with pytest.raises(AdafuseError, match="--cameras x=left,y=right"):
+        match_cameras(["left", "right"], ["x", "y"])
+    assert match_cameras(["left", "right"], ["x", "y"], {"x": "right", "y": "left"}) == ([1, 0], "by mapping")
+    with pytest.raises(AdafuseError, match="cannot tell"):
         match_cameras(["a", "b", "c"], ["x", "y"])
 
 

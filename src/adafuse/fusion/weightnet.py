@@ -136,7 +136,11 @@ def load_weight_net(path: str | Path) -> tuple[WeightNet, FusionConfig, dict]:
         raise AdafuseError(f"{path}: not a weight-net checkpoint of `adafuse train fusion`")
     fcfg = merge_config(FusionConfig(), ckpt.get("fusion_config", {}), where=f"{path}:fusion_config")
     net = new_weight_net(fcfg)
-    net.load_state_dict(ckpt["weight_net"])
+    try:
+        net.load_state_dict(ckpt["weight_net"])
+    except (KeyError, RuntimeError, TypeError) as exc:  # missing or mismatched tensors: one line, not a traceback
+        first = str(exc).strip().splitlines()[0][:120]
+        raise AdafuseError(f"{path}: weight-net checkpoint does not fit its fusion config ({first})") from None
     net.eval()
     info = {k: ckpt.get(k) for k in ("mode", "seed", "metrics", "train_config", "epoch")}
     return net, fcfg, info

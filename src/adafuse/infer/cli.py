@@ -8,6 +8,19 @@ Examples::
     adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --filter butterworth
     # videos with the pretrained backbone
     adafuse infer --calib calib.toml --videos cam01.mp4 cam02.mp4 cam03.mp4 cam04.mp4 --out out
+    # a Pose2Sim trial (pose/ and calibration/ found in it), or a whole session: one run per trial into out/<trial>
+    adafuse infer --project S00_Demo_BatchSession --out out --fps 60
+    # camera folders named otherwise than the calibrated cameras: say which is which
+    adafuse infer --calib calib.toml --keypoints view_a view_b view_c --cameras view_a=cam1,view_b=cam2,view_c=cam3 ...
+
+Input rules (docs/inputs.md; every one is checked before any work, a broken rule exits 2 with one line):
+    frames     OpenPose files <prefix><frame><suffix>.json with one prefix/suffix per camera folder; a file with
+               another name or a frame number given twice is an error naming it (never renumbered); Pose2Sim's
+               del_*.json and *.json.old files are ignored; a person entry with no keypoints is skipped
+    cameras    inputs are matched to calibrated cameras by name, else by camera number, else --cameras; never
+               by sorted order
+    numpy      NUMPY_LAYOUT
+    --out      not inside an input; writable; an earlier run's outputs there are removed, any other file refuses
 """
 
 from __future__ import annotations
@@ -17,18 +30,27 @@ import json
 import sys
 
 from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS
+from adafuse.io.keypoints import NUMPY_LAYOUT
+
+__doc__ = __doc__.replace("NUMPY_LAYOUT", NUMPY_LAYOUT.replace("NumPy keypoints: ", ""))
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.epilog = __doc__.split("Examples::", 1)[1]
-    parser.add_argument("--calib", required=True, help="calibration file (Pose2Sim/anipose TOML, Qualisys .qca.txt, ...)")
+    parser.add_argument("--calib", help="calibration file (Pose2Sim/anipose TOML, Qualisys .qca.txt, ...); "
+                        "with --project or a Pose2Sim trial folder it is found there when not given")
     src = parser.add_argument_group("inputs (one of them; --videos may go with --keypoints as overlay background)")
     src.add_argument("--keypoints", nargs="+", metavar="DIR_OR_NPY",
-                     help="OpenPose JSON folders (one per camera, or one folder of per-camera folders) or .npy/.npz")
+                     help="OpenPose JSON folders (one per camera, or one folder of per-camera folders, or a Pose2Sim "
+                     "trial folder) or .npy/.npz (layout below)")
+    src.add_argument("--project", metavar="DIR", help="a Pose2Sim trial, or a session / participant folder of trials "
+                     "(each trial's pose/, calibration and videos/ are found as Pose2Sim lays them out)")
     src.add_argument("--videos", nargs="+", metavar="VIDEO", help="one video per camera, synchronised")
     src.add_argument("--images", metavar="DIR", help="folder with one sub-folder of images per camera")
-    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--out", required=True, help="output folder (a session: one sub-folder per trial)")
+    parser.add_argument("--cameras", metavar="IN=CAM,...", help="which calibrated camera each input is, e.g. "
+                        "view_a=cam1,view_b=cam2 (inputs named by folder or file stem, less _json)")
     parser.add_argument("--config", help="TOML/YAML file with InferConfig keys (flags override it)")
     parser.add_argument("--method", choices=METHODS, help="fusion method (default auto: adafuse if its weights are "
                         "available, else scorefuse)")
@@ -60,15 +82,26 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from adafuse.errors import AdafuseError
     from adafuse.infer.outputs import format_summary
     from adafuse.infer.pipeline import config_from_args, run_inference
 
-    inputs, cfg = config_from_args(args)
-    result = run_inference(inputs, cfg, progress=not args.quiet and not args.json)
+    runs, cfg = config_from_args(args)
+    summaries = {}
+    for name, inputs in runs:
+        try:
+            result = run_inference(inputs, cfg, progress=not args.quiet and not args.json)
+        except AdafuseError as exc:
+            if len(runs) > 1:
+                raise AdafuseError(f"trial {name}: {exc}") from None
+            raise
+        summaries[name] = result.summary
+        if not args.json:
+            if len(runs) > 1:
+                print(f"== trial {name}")
+            print(format_summary(result.summary))
+            print("outputs: " + ", ".join(f"{k} {v}" for k, v in result.outputs.items()))
     if args.json:
-        print(json.dumps(result.summary, default=str))
-    else:
-        print(format_summary(result.summary))
-        print("outputs: " + ", ".join(f"{k} {v}" for k, v in result.outputs.items()))
+        print(json.dumps(summaries[runs[0][0]] if len(runs) == 1 else {"trials": summaries}, default=str))
     sys.stdout.flush()
     return 0

@@ -14,8 +14,9 @@ from adafuse.data.joints import skeleton_bones
 from adafuse.errors import AdafuseError
 from adafuse.geometry.camera import Cameras
 from adafuse.infer.sources import FrameReader
-from adafuse.io import export
+from adafuse.io import export, markers
 from adafuse.io.atomic import atomic_open
+from adafuse.io.keypoints import SKELETONS
 
 if TYPE_CHECKING:
     from adafuse.infer.pipeline import InferenceResult
@@ -27,15 +28,29 @@ def _nanstat(x: np.ndarray, fn: Callable) -> float | None:
     return float(fn(x)) if x.size else None
 
 
-def summarize(result: InferenceResult) -> dict[str, Any]:
-    """Per-camera reprojection errors and usage, cameras used per joint, totals (the content of summary.json)."""
+def summarize(result: InferenceResult, min_confidence: float = 0.0) -> dict[str, Any]:
+    """Per-camera reprojection errors and usage, cameras used per joint, totals (the content of summary.json).
+
+    With 2D detections as input (keypoints mode) the headline is the error against them: ``*_px_to_detections``
+    counts every detection of the chosen person with confidence >= ``min_confidence`` whether its camera was
+    used or not (what a reader compares with Pose2Sim's own figure); ``*_px_to_input`` only the used ones;
+    ``*_px`` is against the fused 2D joints that were triangulated (small by construction).
+    """
     err = np.where(result.used, result.reprojection_error, np.nan)
+    det_err = None
+    if result.reprojection_error_input is not None and result.detections is not None:
+        seen = result.detections[..., 2] >= max(min_confidence, 1e-12)
+        det_err = np.where(seen & result.valid[:, None, :], result.reprojection_error_input, np.nan)  # (T, V, J)
     cams = {}
     for v, name in enumerate(result.camera_names):
-        rec = {
+        rec: dict[str, Any] = {}
+        if det_err is not None:
+            rec["mean_px_to_detections"] = _nanstat(det_err[:, v], np.mean)
+            rec["median_px_to_detections"] = _nanstat(det_err[:, v], np.median)
+        rec.update({
             "mean_px": _nanstat(err[:, v], np.mean), "median_px": _nanstat(err[:, v], np.median),
             "joints_used": int(result.used[:, v].sum()), "frames_used": int(result.used[:, v].any(-1).sum()),
-        }
+        })
         if result.reprojection_error_input is not None:
             ei = np.where(result.used[:, v], result.reprojection_error_input[:, v], np.nan)
             rec["mean_px_to_input"] = _nanstat(ei, np.mean)
@@ -50,32 +65,42 @@ def summarize(result: InferenceResult) -> dict[str, Any]:
             "mean_px": _nanstat(err[:, :, j], np.mean),
         }
     hist = {str(k): int((result.n_views[result.valid] == k).sum()) for k in range(2, len(result.camera_names) + 1)}
-    return {
-        "method": result.method, "frames": len(result.frames), "fps": result.fps,
+    out: dict[str, Any] = {"method": result.method, "frames": len(result.frames), "fps": result.fps}
+    if det_err is not None:
+        out["mean_px_to_detections"] = _nanstat(det_err, np.mean)
+        out["median_px_to_detections"] = _nanstat(det_err, np.median)
+    out.update({
         "cameras": cams, "joints": joints, "cameras_per_joint_histogram": hist,
         "joints_valid_fraction": float(result.valid.mean()) if result.valid.size else 0.0,
         "mean_px": _nanstat(err, np.mean), "median_px": _nanstat(err, np.median),
         "messages": result.messages,
-    }
+    })
+    return out
 
 
 def format_summary(summary: dict[str, Any]) -> str:
-    """A short human-readable table of ``summarize``'s output."""
+    """A short human-readable table of ``summarize``'s output, led by the error against the 2D detections."""
     def f(x: float | None) -> str:
         return "   -  " if x is None else f"{x:6.2f}"
 
-    has_input = any("mean_px_to_input" in c for c in summary["cameras"].values())
-    lines = [f"method {summary['method']}, {summary['frames']} frames, "
-             f"{100 * summary['joints_valid_fraction']:.1f}% of joints triangulated; reprojection error to the "
-             f"triangulated 2D joints: mean {f(summary['mean_px']).strip()} px, median {f(summary['median_px']).strip()} px",
-             "camera      to 2D joints: mean / median px" + ("   to detections: mean / median px" if has_input else "")
-             + "   joints used"]
+    has_det = "median_px_to_detections" in summary
+    head = (f"method {summary['method']}, {summary['frames']} frames, "
+            f"{100 * summary['joints_valid_fraction']:.1f}% of joints triangulated; ")
+    if has_det:
+        head += (f"reprojection error to the 2D detections: mean {f(summary['mean_px_to_detections']).strip()} px, "
+                 f"median {f(summary['median_px_to_detections']).strip()} px")
+    else:
+        head += (f"reprojection error to the triangulated 2D joints: mean {f(summary['mean_px']).strip()} px, "
+                 f"median {f(summary['median_px']).strip()} px")
+    lines = [head, "camera      " + ("to detections: mean / median px   " if has_det else "")
+             + "to fused 2D joints: mean / median px   joints used"]
     for name, c in summary["cameras"].items():
-        extra = (f"              {f(c.get('mean_px_to_input'))} / {f(c.get('median_px_to_input'))}"
-                 if has_input else "")
-        lines.append(f"{name:<12}            {f(c['mean_px'])} / {f(c['median_px'])}{extra}      {c['joints_used']:>8}")
+        det = (f"     {f(c.get('mean_px_to_detections'))} / {f(c.get('median_px_to_detections'))}         "
+               if has_det else "")
+        lines.append(f"{name:<12}{det}       {f(c['mean_px'])} / {f(c['median_px'])}            {c['joints_used']:>8}")
     lines.append("cameras used per joint: " + ", ".join(
-        f"{n} {'-' if j['mean_cameras'] is None else format(j['mean_cameras'], '.2f')}" for n, j in summary["joints"].items()))
+        f"{n} {'-' if j['mean_cameras'] is None else format(j['mean_cameras'], '.2f')}"
+        for n, j in summary["joints"].items()))
     return "\n".join(lines)
 
 
@@ -89,20 +114,26 @@ def _colors(n: int) -> list[tuple[int, int, int]]:
 
 
 def draw_overlay(image: np.ndarray, projected: np.ndarray, detected: np.ndarray | None, label: str,
-                 bones: Sequence[tuple[int, int]]) -> np.ndarray:
-    """Draw the reprojected skeleton (lines) and the 2D joints that were triangulated (circles) on an RGB image.
+                 bones: Sequence[tuple[int, int]], others: Sequence[np.ndarray] = ()) -> np.ndarray:
+    """Draw the reprojected skeleton (lines), the detections used (white circles) and every other detection of
+    the frame (small grey dots) on an RGB image.
 
     Args:
         image: (H, W, 3) uint8 RGB.
         projected: (J, 2) reprojected 3D joints (NaN = missing).
-        detected: (J, 2) 2D joints (NaN = missing) or None.
+        detected: (J, 2) 2D joints of the person used (NaN = missing) or None.
         label: text written in the corner.
         bones: (a, b) joint index pairs to draw (``adafuse.data.joints.skeleton_bones``).
+        others: (K, 2) keypoints of each other person detected in the frame (not used).
     """
     import cv2
 
     img = np.ascontiguousarray(image.copy())
     scale = max(1, int(round(max(img.shape[:2]) / 800)))
+    for person in others:
+        for p in person:
+            if np.isfinite(p).all():
+                cv2.circle(img, tuple(int(round(x)) for x in p), 3 * scale, (150, 150, 150), -1, cv2.LINE_AA)
     colors = _colors(len(bones))
     for (a, b), col in zip(bones, colors):
         pa, pb = projected[a], projected[b]
@@ -176,11 +207,37 @@ def plot_3d(path: Path, joints: np.ndarray, centers: np.ndarray | None, names: S
 # ---- the run -----------------------------------------------------------------------------------------------------
 
 
+def opensim_markers(result: InferenceResult) -> tuple[np.ndarray, list[str]]:
+    """The markers of the TRC / C3D: Pose2Sim's marker set and order for its skeletons (``adafuse.io.markers``:
+    what its OpenSim models scale and track), else every joint under its own (or Pose2Sim-style) name.
+
+    Returns:
+        ((T, M, 3) marker positions in world metres, M names).
+    """
+    sk = result.skeleton
+    if sk is not None and sk in markers.TRC_MARKERS and list(result.joint_names) == list(SKELETONS[sk]):
+        return markers.marker_points(result.joints, sk)
+    return result.joints, [export.MARKER_NAMES.get(n, n) for n in result.joint_names]
+
+
+def opensim_note(result: InferenceResult) -> str | None:
+    """A line saying which markers Pose2Sim's OpenSim model for the input skeleton lacks, or None."""
+    sk = result.skeleton
+    if sk is None or sk not in markers.OPENSIM_MARKERS:
+        return None
+    _, names = opensim_markers(result)
+    missing = markers.missing_for_opensim(names, sk)
+    if not missing:
+        return None
+    return (f"the TRC/C3D lack {len(missing)} marker(s) of Pose2Sim's OpenSim model for {sk} ({', '.join(missing[:6])}"
+            f"{', ...' if len(missing) > 6 else ''}): run with --joints input to write them")
+
+
 def write_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferConfig,
                   reader: FrameReader | None) -> dict[str, str]:
     """Write JSON, NPZ, TRC, C3D, overlays and the 3D plot; returns name -> path."""
     paths: dict[str, str] = {}
-    names = [export.MARKER_NAMES.get(n, n) for n in result.joint_names]
+    marker_xyz, names = opensim_markers(result)
     first = result.frames[0] if result.frames else 0
     extra = {"n_views": result.n_views, "valid": result.valid,
              "reprojection_error_px": np.where(result.used, result.reprojection_error, np.nan)}
@@ -201,10 +258,11 @@ def write_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferC
     paths["npz"] = str(export.write_npz(out / "joints3d.npz", **arrays))
     if cfg.world_up not in ("z", "y"):
         raise AdafuseError(f"world_up must be 'z' or 'y', got {cfg.world_up!r}")
-    up = "y" if cfg.world_up == "z" else "z"  # TRC for OpenSim is Y-up: rotate a Z-up world, keep a Y-up one
-    paths["trc"] = str(export.write_trc(out / "joints3d.trc", result.joints, names, result.fps, first, up=up))
-    paths["c3d"] = str(export.write_c3d(out / "joints3d.c3d", result.joints, names, result.fps, max(first, 0) + 1,
-                                        up="z"))
+    # TRC and C3D in one convention, Pose2Sim's (Y up): rotate a Z-up world, keep a Y-up one; the C3D declares it
+    up = "y" if cfg.world_up == "z" else "z"
+    paths["trc"] = str(export.write_trc(out / "joints3d.trc", marker_xyz, names, result.fps, first, up=up))
+    paths["c3d"] = str(export.write_c3d(out / "joints3d.c3d", marker_xyz, names, result.fps, max(first, 0) + 1,
+                                        up=up))
     if cfg.plot:
         centers = cams.centers().double().numpy()
         paths["plot3d"] = str(plot_3d(out / "plot3d.png", result.joints, centers, result.camera_names,
@@ -213,6 +271,19 @@ def write_outputs(result: InferenceResult, out: Path, cams: Cameras, cfg: InferC
     if cfg.overlays > 0 or cfg.overlay_video:
         paths.update(_write_overlays(result, out / "overlays", cams, cfg, reader))
     return paths
+
+
+def _other_people(result: InferenceResult, t: int, v: int) -> list[np.ndarray]:
+    """(K, 2) keypoints of the people detected in view v at frame t other than the one used."""
+    if result.candidates is None or result.detections is None:
+        return []
+    cand = result.candidates[t][v]
+    if not len(cand) or result.skeleton is None or len(result.joint_names) != cand.shape[1]:
+        return [c[:, :2] for c in cand] if len(cand) > 1 else []
+    used = result.detections[t, v, :, :2]
+    same = [bool(np.nanmax(np.abs(c[:, :2] - used), initial=0.0) < 1e-6) if np.isfinite(used).any() else False
+            for c in cand]
+    return [c[:, :2] for c, s in zip(cand, same) if not s]
 
 
 def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: InferConfig,
@@ -229,7 +300,14 @@ def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: I
     todo = range(T) if cfg.overlay_video else sorted(picks)
     writers: dict[int, Any] = {}
     paths: dict[str, str] = {}
-    err = np.where(result.used, result.reprojection_error, np.nan)
+    # the label's error is that of what is drawn: the drawn skeleton against the drawn detections (keypoints mode)
+    if result.detections is not None:
+        ok = result.detections[..., 2] > 0
+        err = np.where(ok, np.linalg.norm(proj - result.detections[..., :2], axis=-1), np.nan)
+        what = "to detections"
+    else:
+        err = np.where(result.used, np.linalg.norm(proj - result.joints_2d, axis=-1), np.nan)
+        what = "to 2D joints"
     bones = skeleton_bones(result.joint_names)
     for t in todo:
         imgs = reader.read(result.indices[t]) if reader is not None else [None] * V
@@ -240,8 +318,11 @@ def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: I
                 img = np.full((h, w, 3), 40, np.uint8)
             e = err[t, v]
             e = float(np.nanmean(e)) if np.isfinite(e).any() else float("nan")
-            label = f"{result.camera_names[v]} frame {result.frames[t]} err {e:.1f}px"
-            drawn = draw_overlay(img, proj[t, v], shown[t, v], label, bones)
+            label = f"{result.camera_names[v]} frame {result.frames[t]} err {what} {e:.1f}px"
+            others = _other_people(result, t, v)
+            if others:
+                label += f" ({len(others)} other detection(s) grey)"
+            drawn = draw_overlay(img, proj[t, v], shown[t, v], label, bones, others)
             bgr = cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)
             if t in picks:
                 p = folder / f"{result.camera_names[v]}_{result.frames[t]:06d}.jpg"

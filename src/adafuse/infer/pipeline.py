@@ -36,7 +36,7 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig
+from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig, check_device, check_filter
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.engine import Reconstruction, reconstruct
 from adafuse.errors import AdafuseError
@@ -45,11 +45,15 @@ from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
 from adafuse.infer.filter import butterworth, interpolate_gaps
-from adafuse.infer.outputs import summarize, write_outputs
-from adafuse.infer.sources import FrameReader, InferenceInputs, KeypointSequence, load_keypoint_sequence, match_cameras
+from adafuse.infer.outputs import opensim_note, summarize, write_outputs
+from adafuse.infer.sources import (
+    FrameReader, InferenceInputs, KeypointSequence, load_keypoint_sequence, match_cameras, project_inputs,
+)
 from adafuse.io import keypoints as kpio
 from adafuse.io.calibration import load_calibration
 from adafuse.io.export import write_json
+from adafuse.io.matching import parse_camera_mapping
+from adafuse.io.outputs import prepare_output_dir
 from adafuse.models.base import Backbone, Frames
 from adafuse.models.keypoints import KeypointHeatmaps
 
@@ -77,6 +81,9 @@ class InferenceResult:
         summary: the summary dict written to summary.json.
         outputs: output name -> path.
         messages: what could not be used, one line each.
+        skeleton: the input keypoints' skeleton (keypoints mode), else None.
+        candidates: (keypoints mode) for each frame and view the (P, K, 3) detections of every person in the
+            input (the overlays draw them all), else None.
     """
 
     joints: np.ndarray
@@ -98,6 +105,8 @@ class InferenceResult:
     summary: dict[str, Any] = field(default_factory=dict)
     outputs: dict[str, str] = field(default_factory=dict)
     messages: list[str] = field(default_factory=list)
+    skeleton: str | None = None
+    candidates: list[list[np.ndarray]] | None = None
 
 
 # ---- settings -----------------------------------------------------------------------------------------------------
@@ -118,6 +127,9 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
+    check_device(cfg.device)  # --device cuda without CUDA: one line now, not a traceback after the reading
+    if cfg.weights is not None and not Path(cfg.weights).is_file():
+        raise AdafuseError(f"{cfg.weights}: weight-net checkpoint not found")
 
 
 def load_weight_net(path: str | Path | None, device: str = "cpu") -> tuple[Any, FusionConfig] | None:
@@ -171,35 +183,52 @@ def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
     return [i for i, f in enumerate(frames) if lo <= f <= hi]
 
 
+def _pairs(inputs: Sequence[str], idx: Sequence[int], calib_names: Sequence[str]) -> str:
+    return ", ".join(f"{n} -> {calib_names[i]}" for n, i in zip(inputs, idx))
+
+
 def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str], None]) -> Run:
-    """Calibration, inputs and camera matching, frame range and rate (everything before the first frame)."""
+    """Calibration, inputs and camera matching, frame range and rate (everything before the first frame).
+
+    Every input rule is checked here, before any heavy work: the calibration's sanity, strict frame numbers,
+    the NumPy layout, camera matching (``adafuse.io.matching``: never by sorted order), the frame range and the
+    filter against the frame rate.
+    """
     if not inputs.keypoints and not inputs.videos and inputs.images is None:
         raise AdafuseError("give --keypoints, --videos or --images")
     cams_all = load_calibration(inputs.calib)
     calib_names = list(cams_all.names) or [f"cam{v + 1:02d}" for v in range(len(cams_all))]
     reader = FrameReader(inputs.videos, inputs.images) if (inputs.videos or inputs.images is not None) else None
     seq = None
+    explicit = inputs.cameras or None
     if inputs.keypoints:
         notes: list[str] = []
-        seq = load_keypoint_sequence(inputs.keypoints, cfg.skeleton, notes)
+        seq = load_keypoint_sequence(inputs.keypoints, cfg.skeleton, notes, n_cameras=len(calib_names))
         for m in notes:
             say(m)
-        idx, how = match_cameras(calib_names, seq.names)
+        if seq.names is None:  # one (T, V, K, 3) array: the calibration's cameras in order (NUMPY_LAYOUT)
+            idx, how = list(range(len(calib_names))), "in the calibration's order (one NumPy array)"
+            shown = [f"axis 1 index {v}" for v in idx]
+        else:
+            idx, how = match_cameras(calib_names, seq.names, explicit)
+            shown = seq.names
         say(f"keypoints ({seq.skeleton}, {len(seq.frames)} frames) matched to cameras {how}: "
-            + ", ".join(f"{n} -> {calib_names[i]}" for n, i in zip(seq.names, idx)))
+            + _pairs(shown, idx, calib_names))
         frames = seq.frames
-        joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names(seq.skeleton)
+        if cfg.joints == "occlusion_person":
+            joint_names = OCCLUSION_PERSON
+        else:
+            joint_names = seq.joint_names or kpio.skeleton_names(seq.skeleton)
     else:
         assert reader is not None
-        idx, how = match_cameras(calib_names, reader.names)
-        say(f"{reader.kind} matched to cameras {how}: "
-            + ", ".join(f"{n} -> {calib_names[i]}" for n, i in zip(reader.names, idx)))
+        idx, how = match_cameras(calib_names, reader.names, explicit)
+        say(f"{reader.kind} matched to cameras {how}: " + _pairs(reader.names, idx, calib_names))
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
         joint_names = OCCLUSION_PERSON
     if reader is not None and seq is not None:
-        ridx, _ = match_cameras(calib_names, reader.names)
+        ridx, _ = match_cameras(calib_names, reader.names, None)
         if ridx != idx:
             raise AdafuseError(f"videos {reader.names} and keypoints {seq.names} are not of the same cameras in order")
     if len(idx) < 2:
@@ -211,9 +240,11 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     fps = float(cfg.fps or (reader.fps if reader is not None and reader.fps else 0) or 30.0)
     if not cfg.fps and not (reader is not None and reader.fps):
         say(f"frame rate not given: assuming {fps:g} fps (--fps)")
+    check_filter(cfg.filter, fps)  # a Butterworth cut-off at or above Nyquist: refused now
     sel = _in_range(frames, cfg.frames)
     if not sel:
-        raise AdafuseError(f"no frames to process (frame range {cfg.frames})")
+        raise AdafuseError(f"no frames to process: frame range {cfg.frames} holds none of the input's frames "
+                           f"{frames[0]}..{frames[-1]}" if frames else "no frames to process")
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
                reader)
 
@@ -390,11 +421,13 @@ def run_inference(
         (log or (lambda m: tqdm.write(f"adafuse infer: {m}", file=sys.stderr)))(msg)
 
     t_start = time.perf_counter()
-    out_dir = Path(inputs.out)
     run = open_sources(inputs, cfg, say)
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    # --out: not inside an input, writable, no stale outputs of an earlier run (adafuse.io.outputs), before the work
+    sources = [*inputs.keypoints, *inputs.videos, *([inputs.images] if inputs.images is not None else []),
+               inputs.calib]
+    out_dir = prepare_output_dir(inputs.out, sources)
     T, V, J = len(run.frames), len(run.names), len(run.joint_names)
     res = Results(T, V, J, run.seq is not None)
     warned: set[tuple[int, str]] = set()
@@ -438,14 +471,20 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
         joints_2d=res.joints_2d, confidence=res.confidence, reprojection_error=res.reprojection_error,
         detections=res.detections, reprojection_error_input=res.error_input, frames=run.frames,
         indices=run.indices, camera_names=run.names, joint_names=list(run.joint_names), fps=run.fps, method=method,
-        messages=messages,
+        messages=messages, skeleton=run.seq.skeleton if run.seq is not None else None,
+        candidates=[[run.seq.per_view[v][i] for v in range(len(run.names))] for i in run.indices]
+        if run.seq is not None else None,
     )
-    result.summary = summarize(result)
+    note = opensim_note(result)
+    if note:
+        say(note)
+    result.summary = summarize(result, cfg.min_confidence)
     return result
 
 
-def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
-    """Build inputs and config from ``adafuse infer`` arguments (a config file first, then flags)."""
+def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], InferConfig]:
+    """Build the runs (one per trial of a Pose2Sim session, else one) and the config from ``adafuse infer``
+    arguments (a config file first, then flags; every value range-checked by ``InferConfig``)."""
     cfg = load_config(args.config, InferConfig) if getattr(args, "config", None) else InferConfig()
     changes: dict[str, Any] = {}
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
@@ -472,6 +511,25 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
     cfg = dataclasses.replace(cfg, **changes)
-    inputs = InferenceInputs(calib=args.calib, out=args.out, keypoints=args.keypoints or (),
-                             videos=args.videos or (), images=args.images)
-    return inputs, cfg
+    mapping = parse_camera_mapping(args.cameras) if getattr(args, "cameras", None) else None
+    project = getattr(args, "project", None)
+    keypoints = list(args.keypoints or ())
+    if project is None and len(keypoints) == 1 and Path(keypoints[0]).is_dir() and not args.calib:
+        project = keypoints[0]  # a Pose2Sim trial or session as --keypoints: its calibration found as with --project
+    if project is not None:
+        if args.keypoints and project != keypoints[0] or args.videos or args.images:
+            raise AdafuseError("--project brings its own keypoints and videos: give no --keypoints/--videos/--images")
+        try:
+            runs = project_inputs(project, args.out, args.calib)
+        except AdafuseError as exc:
+            if getattr(args, "project", None) is None:  # a plain keypoint folder without --calib
+                raise AdafuseError(f"--calib is needed ({exc})") from None
+            raise
+        for _, inp in runs:
+            inp.cameras = mapping
+        return runs, cfg
+    if not args.calib:
+        raise AdafuseError("--calib is needed (or --project DIR for a Pose2Sim trial or session)")
+    inputs = InferenceInputs(calib=args.calib, out=args.out, keypoints=keypoints, videos=args.videos or (),
+                             images=args.images, cameras=mapping)
+    return [("", inputs)], cfg

@@ -1,14 +1,17 @@
 """Where the frames come from: the inputs of a run, camera matching, 2D keypoint files, videos and images.
 
 - ``InferenceInputs``: calibration, output folder, and keypoints / videos / images;
-- ``match_cameras``: which calibrated camera each input belongs to;
-- ``load_keypoint_sequence``: OpenPose JSON folders or NumPy arrays of every camera, frames lined up;
+- ``match_cameras`` (``adafuse.io.matching``): which calibrated camera each input belongs to: an explicit
+  ``--cameras`` mapping, equal names or equal camera numbers, never the sorted order;
+- ``load_keypoint_sequence``: OpenPose JSON folders (frame numbers parsed strictly, ``adafuse.io.keypoints``) or
+  NumPy arrays (``NUMPY_LAYOUT``, checked against the number of calibrated cameras) of every camera, frames lined
+  up;
+- ``project_inputs``: the inputs of every trial of a Pose2Sim trial or session folder (``adafuse.io.project``);
 - ``FrameReader``: synchronised RGB frames of V videos or image folders.
 """
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -17,7 +20,12 @@ import numpy as np
 
 from adafuse.errors import AdafuseError
 from adafuse.io import keypoints as kpio
+from adafuse.io.matching import match_cameras
+from adafuse.io.project import camera_folders, find_trials, is_trial
 from adafuse.models.demo_data import _present, demo_paths
+
+__all__ = ["InferenceInputs", "match_cameras", "load_keypoint_sequence", "KeypointSequence", "FrameReader",
+           "project_inputs", "demo_inputs"]
 
 
 @dataclass
@@ -31,6 +39,8 @@ class InferenceInputs:
             NumPy files (one (T, V, K, 3) array or one (T, K, 3) per camera).
         videos: one video per camera (images for the backbone, or backgrounds of the overlays in keypoints mode).
         images: a folder with one sub-folder of images per camera (frames matched by sorted order).
+        cameras: ``{input name: calibrated camera name}`` for every input (``--cameras``), or None: matched by
+            name or camera number (``adafuse.io.matching``).
     """
 
     calib: str | Path
@@ -38,36 +48,7 @@ class InferenceInputs:
     keypoints: Sequence[str | Path] = ()
     videos: Sequence[str | Path] = ()
     images: str | Path | None = None
-
-
-# ---- camera matching --------------------------------------------------------------------------------------------
-
-def _number(name: str) -> int | None:
-    nums = re.findall(r"\d+", Path(str(name)).name)
-    return int(nums[-1]) if nums else None
-
-
-def match_cameras(calib_names: Sequence[str], input_names: Sequence[str]) -> tuple[list[int], str]:
-    """Index of the calibrated camera for each input (folder, video), and how they were matched.
-
-    By equal names, else by the last number in the names (``cam01_json`` <-> ``cam_01``), else by order when the
-    counts agree. Raises ``AdafuseError`` naming both lists when none of these works.
-    """
-    calib_names = list(calib_names)
-    stems = [Path(str(n)).stem.replace("_json", "") for n in input_names]
-    if all(s in calib_names for s in stems) and len(set(stems)) == len(stems):
-        return [calib_names.index(s) for s in stems], "by name"
-    cn = [_number(n) for n in calib_names]
-    inn = [_number(n) for n in input_names]
-    if None not in cn and None not in inn and len(set(cn)) == len(cn) and len(set(inn)) == len(inn):
-        if set(inn) <= set(cn):
-            return [cn.index(i) for i in inn], "by camera number"
-    if len(calib_names) == len(input_names):
-        return list(range(len(input_names))), "by order"
-    raise AdafuseError(
-        f"cannot match {len(input_names)} inputs {list(input_names)} to the {len(calib_names)} calibrated cameras "
-        f"{calib_names}: give one input per camera, named with the camera numbers"
-    )
+    cameras: dict[str, str] | None = None
 
 
 # ---- sources ------------------------------------------------------------------------------------------------------
@@ -80,10 +61,13 @@ def _expand_keypoint_inputs(paths: Sequence[str | Path]) -> tuple[str, list[Path
             raise AdafuseError(f"{p}: keypoints not found")
     if all(p.is_file() and p.suffix in (".npy", ".npz") for p in paths):
         return "numpy", paths
+    if len(paths) == 1 and is_trial(paths[0]):  # a Pose2Sim trial: its pose/ (or pose-2d/) camera folders
+        return "json", camera_folders(paths[0])
     if len(paths) == 1 and paths[0].is_dir() and not any(paths[0].glob("*.json")):
         subs = sorted(d for d in paths[0].iterdir() if d.is_dir() and any(d.glob("*.json")))
         if not subs:
-            raise AdafuseError(f"{paths[0]}: no OpenPose .json files in it or in its sub-folders")
+            raise AdafuseError(f"{paths[0]}: no OpenPose .json files in it or in its sub-folders (a Pose2Sim "
+                               "trial holds them in pose/<camera>_json; a session: use --project)")
         return "json", subs
     if all(p.is_dir() for p in paths):
         return "json", paths
@@ -92,36 +76,73 @@ def _expand_keypoint_inputs(paths: Sequence[str | Path]) -> tuple[str, list[Path
 
 @dataclass
 class KeypointSequence:
-    """Detections of every camera: frames[t] and for each view a list over frames of (P, K, 3) candidates."""
+    """Detections of every camera: frames[t] and for each view a list over frames of (P, K, 3) candidates.
+
+    ``names`` are the inputs' names (matched to the calibration), or None for one (T, V, K, 3) NumPy array, whose
+    cameras are the calibration's in order; ``joint_names`` come from an .npz's ``joint_names`` (else None: the
+    skeleton's names).
+    """
 
     frames: list[int]
     per_view: list[list[np.ndarray]]
-    names: list[str]
+    names: list[str] | None
     skeleton: str
+    joint_names: tuple[str, ...] | None = None
+
+
+def _has_frames(folder: Path) -> bool:
+    return any(not f.name.startswith("del_") for f in folder.glob("*.json"))
+
+
+def _numpy_skeleton(names: tuple[str, ...] | None, sample: np.ndarray, skeleton: str) -> str:
+    """The skeleton of NumPy keypoints: the one whose names ``names`` are, else given / guessed from K."""
+    if names is not None:
+        known = [k for k, v in kpio.SKELETONS.items() if tuple(v) == tuple(names)]
+        if known and skeleton in ("auto", known[0]):
+            return known[0]
+    return kpio.guess_skeleton(sample) if skeleton == "auto" else skeleton
 
 
 def load_keypoint_sequence(paths: Sequence[str | Path], skeleton: str = "auto",
-                           messages: list[str] | None = None) -> KeypointSequence:
-    """Read keypoints of all cameras and line the frames up (a frame a camera lacks has no detection there)."""
+                           messages: list[str] | None = None, n_cameras: int | None = None) -> KeypointSequence:
+    """Read keypoints of all cameras and line the frames up (a frame a camera lacks has no detection there).
+
+    A camera folder without any frame file is left out with a message; a folder whose frame numbers are unclear
+    (a stray or duplicated file) or a malformed file is an error naming it: never renumbered, never dropped.
+
+    Args:
+        paths: OpenPose JSON folders, a folder of them, a Pose2Sim trial folder, or NumPy files
+            (``kpio.NUMPY_LAYOUT``).
+        skeleton: ``auto`` or a skeleton name.
+        messages: where notes go.
+        n_cameras: number of calibrated cameras (checks the camera axis of a NumPy array).
+    """
     messages = [] if messages is None else messages
     kind, items = _expand_keypoint_inputs(paths)
+    joint_names = None
     if kind == "numpy":
-        arr = kpio.load_numpy_keypoints(items)  # (T, V, K, 3)
-        names = [p.stem for p in items] if len(items) > 1 else [f"cam{v + 1:02d}" for v in range(arr.shape[1])]
+        loaded = kpio.load_numpy_input(items, n_cameras)
+        arr, joint_names = loaded.keypoints, loaded.joint_names  # (T, V, K, 3)
+        if len(items) == 1 and n_cameras is not None and arr.shape[1] != n_cameras:
+            raise AdafuseError(f"{items[0]}: shape {arr.shape} has {arr.shape[1]} cameras but the calibration has "
+                               f"{n_cameras}; one array holds every calibrated camera in order (else give one "
+                               "(T, K, 3) file per camera, named after it)")
+        names = [p.name for p in items] if len(items) > 1 else None
         frames = list(range(arr.shape[0]))
         per_view = [[arr[t, v][None] for t in range(arr.shape[0])] for v in range(arr.shape[1])]
         sample = arr
+        skeleton = _numpy_skeleton(joint_names, sample, skeleton)
+        if joint_names is not None and tuple(joint_names) == tuple(kpio.SKELETONS.get(skeleton, ())):
+            joint_names = None  # the skeleton's own names
     else:
-        seqs, kept = [], []
-        for d in items:
-            try:
-                seqs.append(kpio.read_openpose_folder(d))
-                kept.append(d)
-            except AdafuseError as exc:  # one unreadable camera does not stop the run
-                messages.append(f"keypoints {d.name}: {exc}; this camera is left out, the run goes on")
-        if len(kept) < 2:
-            raise AdafuseError(f"fewer than 2 readable keypoint folders among {[str(d) for d in items]}")
-        items = kept
+        empty = [d for d in items if not _has_frames(d)]
+        for d in empty:
+            messages.append(f"keypoints {d.name}: no OpenPose .json frame files; this camera is left out, the run "
+                            "goes on")
+        items = [d for d in items if _has_frames(d)]
+        if len(items) < 2:
+            raise AdafuseError(f"fewer than 2 keypoint folders with frame files among {[str(d) for d in paths]}")
+        seqs = [kpio.read_openpose_folder(d) for d in items]  # strict: an error names the folder and files
         names = [d.name for d in items]
         frames = sorted(set().union(*[set(n) for _, n in seqs]))
         Ks = {f.shape[1] for fr, _ in seqs for f in fr if f.shape[0]}
@@ -137,14 +158,12 @@ def load_keypoint_sequence(paths: Sequence[str | Path], skeleton: str = "auto",
                                 "treated as no detection")
             per_view.append([by.get(n, np.zeros((0, K, 3))) for n in frames])
         sample = np.concatenate([f for v in per_view for f in v if f.shape[0]], 0)
-    if skeleton == "auto":
-        skeleton = kpio.guess_skeleton(sample)
-    else:
-        kpio.skeleton_names(skeleton)
-        want = len(kpio.skeleton_names(skeleton))
-        if sample.shape[-2] != want:
-            raise AdafuseError(f"skeleton {skeleton} has {want} keypoints but the files hold {sample.shape[-2]}")
-    return KeypointSequence(frames, per_view, names, skeleton)
+        if skeleton == "auto":
+            skeleton = kpio.guess_skeleton(sample)
+    want = len(kpio.skeleton_names(skeleton))
+    if sample.shape[-2] != want:
+        raise AdafuseError(f"skeleton {skeleton} has {want} keypoints but the files hold {sample.shape[-2]}")
+    return KeypointSequence(frames, per_view, names, skeleton, joint_names)
 
 
 def _open_videos(paths: Sequence[str | Path]):
@@ -222,6 +241,29 @@ class FrameReader:
 
 
 # ---- core: heatmaps -> fusion -> triangulation ------------------------------------------------------------------
+
+
+def project_inputs(project: str | Path, out: str | Path, calib: str | Path | None = None,
+                   videos: bool = True) -> list[tuple[str, InferenceInputs]]:
+    """The inputs of every trial of a Pose2Sim trial or session folder (``adafuse.io.project``).
+
+    Args:
+        project: a trial folder (holding ``pose/``) or a session / participant folder of trials.
+        out: output folder; a session writes each trial into ``out/<trial name>``.
+        calib: calibration file for every trial, or None: each trial's own (found as Pose2Sim does).
+        videos: use the trial's ``videos/`` as overlay backgrounds when there is one per camera folder.
+
+    Returns:
+        [(trial name, ``InferenceInputs``)] in natural order.
+    """
+    trials = find_trials(project)
+    many = len(trials) > 1
+    runs = []
+    for t in trials:
+        vids = t.videos if videos and len(t.videos) == len(t.keypoints) else []
+        runs.append((t.trial_name, InferenceInputs(calib or t.calibration, Path(out) / t.trial_name if many else out,
+                                                   keypoints=t.keypoints, videos=vids)))
+    return runs
 
 
 def demo_inputs(out: str | Path, mode: str = "keypoints", root: str | Path | None = None):

@@ -7,11 +7,14 @@ target (``os.replace``), so a crash never leaves a half-written checkpoint: the 
 from __future__ import annotations
 
 import os
+import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from adafuse.errors import AdafuseError
 from adafuse.io.atomic import atomic_open
 
 
@@ -27,9 +30,15 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu", weig
     """Load a checkpoint written by ``save_atomic``.
 
     Only tensors, numbers, strings and containers of them are accepted (``weights_only``), so loading a file
-    from elsewhere cannot run code. A missing file raises ``FileNotFoundError`` naming it.
+    from elsewhere cannot run code. A missing file raises ``FileNotFoundError`` naming it; a file that is not a
+    torch checkpoint (a text file, an image, a truncated download) ``AdafuseError`` in one line.
     """
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    return torch.load(path, map_location=map_location, weights_only=weights_only)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=weights_only)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, zipfile.BadZipFile, UnicodeDecodeError,
+            AttributeError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else type(exc).__name__
+        raise AdafuseError(f"{path}: not a readable torch checkpoint ({first})") from None

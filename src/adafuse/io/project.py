@@ -23,7 +23,7 @@ from pathlib import Path
 from adafuse.errors import AdafuseError
 from adafuse.io.calibration import natural_key
 
-__all__ = ["Project", "find_project", "find_trials", "is_trial"]
+__all__ = ["Project", "find_project", "find_trials", "is_trial", "camera_folders"]
 
 POSE_DIRS = ("pose", "pose-2d")
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -42,7 +42,9 @@ class Project:
     trial: Path
 
 
-def _camera_folders(trial: Path) -> list[Path]:
+def camera_folders(trial: str | Path) -> list[Path]:
+    """The camera folders of JSON files in a trial's ``pose/`` (or ``pose-2d/``), natural order; [] if none."""
+    trial = Path(trial)
     for name in POSE_DIRS:
         pose = trial / name
         if pose.is_dir():
@@ -55,7 +57,7 @@ def _camera_folders(trial: Path) -> list[Path]:
 
 def is_trial(path: str | Path) -> bool:
     """True when ``path`` holds ``pose/`` or ``pose-2d/`` with at least one camera folder of JSON files."""
-    return Path(path).is_dir() and bool(_camera_folders(Path(path)))
+    return Path(path).is_dir() and bool(camera_folders(Path(path)))
 
 
 def _calibration_file(folder: Path) -> Path | None:
@@ -85,7 +87,7 @@ def _project(trial: Path) -> Project:
     videos_dir = trial / "videos"
     videos = sorted((p for p in videos_dir.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES),
                     key=lambda p: natural_key(p.name)) if videos_dir.is_dir() else []
-    return Project(_find_calibration(trial), _camera_folders(trial), videos, trial.name, trial)
+    return Project(_find_calibration(trial), camera_folders(trial), videos, trial.name, trial)
 
 
 def find_trials(path: str | Path) -> list[Project]:
@@ -119,6 +121,7 @@ def find_project(path: str | Path) -> Project:
     """The Pose2Sim trial at ``path``; a session holding several trials is an error that lists them."""
     trials = find_trials(path)
     if len(trials) > 1:
-        names = ", ".join(t.trial_name for t in trials[:6]) + (f" and {len(trials) - 6} more" if len(trials) > 6 else "")
+        names = ", ".join(t.trial_name for t in trials[:6]) + (f" and {len(trials) - 6} more" if len(trials) > 6
+                                                                else "")
         raise AdafuseError(f"{path} is a session of {len(trials)} trials ({names}); give one trial folder")
     return trials[0]

@@ -321,7 +321,7 @@ def _write_overlays(result: InferenceResult, folder: Path, cams: Cameras, cfg: I
             label = f"{result.camera_names[v]} frame {result.frames[t]} err {what} {e:.1f}px"
             others = _other_people(result, t, v)
             if others:
-                label += f" ({len(others)} other detection(s) grey)"
+                label += f", +{len(others)} other (grey)"
             drawn = draw_overlay(img, proj[t, v], shown[t, v], label, bones, others)
             bgr = cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)
             if t in picks:

@@ -499,7 +499,7 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
         changes["plot"] = False
     if getattr(args, "frames", None):
         changes["frames"] = tuple(args.frames)
-    if getattr(args, "heatmap_size", None):
+    if getattr(args, "heatmap_size", None) is not None:
         changes["heatmap_size"] = (args.heatmap_size, args.heatmap_size)
     fchanges: dict[str, Any] = {}
     if getattr(args, "filter", None):

@@ -142,3 +142,13 @@ def test_config_defaults_are_official():
     assert (cfg.lam, cfg.threshold, cfg.temperature, cfg.window_sigmas) == (0.5, 0.01, 0.05, 2.5)
     with pytest.raises(dataclasses.FrozenInstanceError):
         cfg.lam = 0.3  # type: ignore[misc]
+
+
+def test_heatmaps_of_another_size_than_their_cameras_are_refused():
+    """Heatmaps whose size disagrees with the heatmap cameras moved ScoreFuse's joints 409 px, silently."""
+    _, cams_hm, _ = circle_rig(1, 3, (16, 16), seed=18)
+    H = torch.rand(1, 3, 2, 24, 32)  # 32 x 24 heatmaps, 16 x 16 cameras
+    with pytest.raises(ShapeError, match="heatmaps are 32x24 but heatmap camera .* is 16x16"):
+        fuse("scorefuse", H, cams_hm)
+    full = cams_hm.transform_image(torch.diag(torch.tensor([2.0, 1.5, 1.0], dtype=torch.float64)), (32, 24))
+    assert fuse("scorefuse", H, full).heatmaps.shape == H.shape  # the cameras of those heatmaps are fine

@@ -261,3 +261,28 @@ def test_ransac_batch_grouping_does_not_change_results(V, B, J, monkeypatch):
     assert torch.equal(grouped.inliers, whole.inliers)
     torch.testing.assert_close(grouped.points, whole.points, atol=1e-12, rtol=0)
     assert grouped.points.shape == (B, J, 3) and grouped.inliers.shape == (B, V, J)
+
+
+@pytest.mark.parametrize("bad, name", [(float("inf"), "inf"), (float("nan"), "NaN"), (-1.0, "< 0")])
+def test_non_finite_or_negative_weights_are_refused(bad, name):
+    """An inf weight returned NaN with valid False and no error."""
+    cams = random_rig(0)
+    pts = torch.rand(4, 3, 2, dtype=torch.float64) * 500
+    w = torch.ones(4, 3, dtype=torch.float64)
+    w[0, 0] = bad
+    with pytest.raises(ShapeError, match=f"weights must be finite and >= 0.*got {name}"):
+        triangulate(cams, pts, w)
+    with pytest.raises(ShapeError, match="weights must be finite"):
+        triangulate_ransac(cams, pts, w)
+
+
+@pytest.mark.parametrize("lead", [(), (2,)])
+def test_no_points(lead):
+    """N = 0 crashed in a reshape; it is an empty result."""
+    cams = random_rig(1)
+    if lead:
+        cams = cams.expand(*lead, 4)
+    pts = torch.zeros(*lead, 4, 0, 2, dtype=torch.float64)
+    for r in (triangulate(cams, pts), triangulate_ransac(cams, pts)):
+        assert r.points.shape == (*lead, 0, 3) and r.reprojection_error.shape == (*lead, 4, 0)
+        assert r.valid.shape == (*lead, 0) and r.inliers.shape == (*lead, 4, 0) and r.n_views.shape == (*lead, 0)

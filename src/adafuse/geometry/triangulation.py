@@ -96,8 +96,10 @@ def _check(cams: Cameras, points: Tensor, weights: Tensor | None) -> tuple[Camer
             weights = weights.expand(*lead, V, N)
         except RuntimeError:
             raise ShapeError(f"weights shape {tuple(weights.shape)} does not broadcast to {(*lead, V, N)}") from None
-        if bool(torch.isnan(weights).any()) or bool((weights < 0).any()):
-            raise ShapeError("weights must be finite and >= 0 (use 0 to ignore a view), got NaN or negative values")
+        if not bool(torch.isfinite(weights).all()) or bool((weights < 0).any()):
+            # an inf weight made the normal equations NaN: the point came back NaN, valid False, without a word
+            bad = "NaN" if bool(torch.isnan(weights).any()) else "inf" if bool(torch.isinf(weights).any()) else "< 0"
+            raise ShapeError(f"weights must be finite and >= 0 (use 0 to ignore a view), got {bad} values")
     return cams, points, weights
 
 
@@ -297,6 +299,8 @@ def triangulate(cams: Cameras, points: Tensor, weights: Tensor | None = None, me
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     cams, points, weights = _check(cams, points, weights)
     V, N = points.shape[-3], points.shape[-2]
+    if N == 0:
+        return _empty(points)
     step = max(1024, _BLOCK // max(1, V * math.prod(points.shape[:-3])))
     if N <= step:
         return _triangulate_block(cams, points, weights, method)
@@ -314,6 +318,16 @@ def triangulate(cams: Cameras, points: Tensor, weights: Tensor | None = None, me
         torch.cat([p.valid for p in parts], -1),
         torch.cat([p.inliers for p in parts], -1),
     )
+
+
+def _empty(points: Tensor) -> Triangulation:
+    """The result for N = 0 points: every output with its N dimension 0."""
+    lead, V = points.shape[:-3], points.shape[-3]
+    dev = points.device
+    return Triangulation(points.new_zeros((*lead, 0, 3)), points.new_zeros((*lead, V, 0)),
+                         torch.zeros((*lead, 0), dtype=torch.long, device=dev),
+                         torch.zeros((*lead, 0), dtype=torch.bool, device=dev),
+                         torch.zeros((*lead, V, 0), dtype=torch.bool, device=dev))
 
 
 def _triangulate_block(cams: Cameras, points: Tensor, weights: Tensor | None, method: str) -> Triangulation:
@@ -378,6 +392,8 @@ def triangulate_ransac(
     n_pairs = pi.numel()
     if n_pairs == 0:
         raise ShapeError(f"points must have at least 2 views for RANSAC, got V = {V}")
+    if N == 0:
+        return _empty(points)
     exhaustive = n_pairs <= max_pairs
     if exhaustive:
         H = n_pairs

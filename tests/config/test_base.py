@@ -184,3 +184,22 @@ def test_fuzz_config_values_parse_or_config_error(cls, data):
         assert "\n" not in str(exc)
         return
     check_fields(cfg)
+
+
+_LINES = st.sampled_from(["batch_size = 4", "batch_size = -1", 'method = "ransac"', "fps = nan", "[filter]",
+                          "cutoff_hz = 1e400", "frames = [3, 1]", "x = 1", "[[a]]", "= 3", "fps: 30", "- 1",
+                          "heatmap_size = [64]", "filter: {type: butterworth}", "\t", "'''", "min_confidence = 0.5"])
+
+
+@settings(max_examples=150, deadline=None)
+@given(lines=st.lists(_LINES, max_size=6), yaml_file=st.booleans(), noise=st.text(max_size=20))
+def test_fuzz_config_files_load_or_config_error(tmp_path_factory, lines, yaml_file, noise):
+    """Any TOML / YAML text: an InferConfig or one ConfigError line naming the file (never another exception)."""
+    p = tmp_path_factory.mktemp("cfg") / ("c.yaml" if yaml_file else "c.toml")
+    p.write_text("\n".join(lines) + "\n" + noise)
+    try:
+        cfg = load_config(p, InferConfig)
+    except ConfigError as exc:
+        assert "\n" not in str(exc) and str(p) in str(exc), str(exc)
+        return
+    check_fields(cfg)

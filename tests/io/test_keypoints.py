@@ -303,3 +303,67 @@ def test_numpy_unreadable_files(tmp_path, write):
     with pytest.raises(AdafuseError) as e:
         kp.load_numpy_input([p])
     _one_line(e)
+
+
+# ---- fuzzing: the OpenPose JSON and NumPy readers parse or raise AdafuseError in one line ---------------------------
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=True) | st.text(max_size=4),
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(
+        st.sampled_from(["people", "pose_keypoints_2d", "person_id", "version", "x"]), inner, max_size=4),
+    max_leaves=30,
+)
+_FLAT = st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-5, 2000)), max_size=80)
+
+
+def _parses_or_error(fn, *args):
+    try:
+        return fn(*args)
+    except AdafuseError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 600, str(exc)
+        return None
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(doc=st.one_of(_JSON, st.fixed_dictionaries({"people": st.lists(
+    st.one_of(st.fixed_dictionaries({"pose_keypoints_2d": _FLAT}), _JSON), max_size=4)})))
+def test_fuzz_openpose_json(tmp_path, doc):
+    p = tmp_path / "f.json"
+    p.write_text(json.dumps(doc))
+    arr = _parses_or_error(kp.read_openpose_json, p)
+    if arr is not None:
+        assert arr.ndim == 3 and arr.shape[-1] == 3
+        assert (arr[..., 2] >= 0).all() and np.isfinite(arr[..., 2]).all()
+        bad = ~np.isfinite(arr[..., :2]).all(-1)
+        assert (arr[..., 2][bad] == 0).all()  # a missing keypoint never keeps a confidence
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(blob=st.binary(max_size=200))
+def test_fuzz_openpose_bytes(tmp_path, blob):
+    p = tmp_path / "f.json"
+    p.write_bytes(blob)
+    _parses_or_error(kp.read_openpose_json, p)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(shape=st.lists(st.integers(0, 5), min_size=0, max_size=5), dtype=st.sampled_from(["f8", "f4", "i4", "b1", "U3"]),
+       npz=st.booleans(), names=st.one_of(st.none(), st.lists(st.text(max_size=3), max_size=6)), n_cameras=st.one_of(
+           st.none(), st.integers(1, 6)))
+def test_fuzz_numpy_input(tmp_path, shape, dtype, npz, names, n_cameras):
+    a = np.zeros(shape, dtype=dtype)
+    p = tmp_path / ("k.npz" if npz else "k.npy")
+    if npz:
+        extra = {} if names is None else {"joint_names": np.array(names, dtype="U3") if names else np.array([])}
+        np.savez(p, keypoints=a, **extra)
+    else:
+        np.save(p, a)
+    got = _parses_or_error(kp.load_numpy_input, [p], n_cameras)
+    if got is not None:
+        T, V, K, three = got.keypoints.shape
+        assert three == 3 and min(T, V, K) > 0
+        assert n_cameras is None or V <= n_cameras
+        assert got.joint_names is None or len(got.joint_names) == K

@@ -63,7 +63,8 @@ class FusionTrainConfig(Checked):
     val_split: str = "val"
     backbone: str = "gt-noisy"  # a backbone checkpoint, or "gt-noisy" (pseudo-backbone, for tests/smoke runs)
     out: str = "runs/fusion"
-    mode: str = limit("full", choices=('full', 'appearance', 'geometry'))  # weight net inputs: "full", "appearance" or "geometry" (sets fusion.weightnet.features)
+    # weight net inputs: "full", "appearance" or "geometry" (sets fusion.weightnet.features)
+    mode: str = limit("full", choices=("full", "appearance", "geometry"))
     loss: str = limit("mse", choices=('mse', 'robust'))  # "mse" (paper) or "robust" (official code)
     target_sigma: float = limit(2.0, gt=0)  # Gaussian target sigma, heatmap cells (mse loss)
     min_visible_views: int = limit(3, ge=1)
@@ -94,10 +95,13 @@ class EvalConfig(Checked):
     methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
     batch_size: int = limit(8, ge=1)
     max_frames: int = limit(0, ge=0)  # 0 = all
-    ransac_threshold_px: float = limit(0.0, ge=0)  # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)
+    # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)
+    ransac_threshold_px: float = limit(0.0, ge=0)
     ransac_grid_px: tuple[float, ...] = limit((2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 20.0), gt=0)
-    ransac_select_frames: int = limit(64, ge=1)  # frames used to pick the threshold (lowest RANSAC MPJPE; favours RANSAC)
-    view_weights: str = limit("usable", choices=VIEW_WEIGHTS)  # adafuse.engine's view-weight rule: the paper's 0/1 rule (or "confidence")
+    # frames used to pick the threshold (lowest RANSAC MPJPE; favours RANSAC)
+    ransac_select_frames: int = limit(64, ge=1)
+    # adafuse.engine's view-weight rule: the paper's 0/1 rule (or "confidence")
+    view_weights: str = limit("usable", choices=VIEW_WEIGHTS)
     pckh_t: float = limit(0.5, gt=0)
     pckh_head_fraction: float = limit(0.025, gt=0)  # paper: head length = 2.5% of the box width
     error_groups: int = limit(6, ge=1)  # paper Fig. 12

@@ -574,8 +574,9 @@ def load_calibration(path: str | Path, format: str | None = None) -> Cameras:
         cams = _READERS[fmt](path)
     except CalibrationError:
         raise
-    except (ValueError, TypeError, LookupError, AttributeError, OSError) as exc:  # LookupError: also an XML
-        # declaration naming an unknown encoding; the readers check every field they know; this catches what a hostile file still finds (one line)
+    except (ValueError, TypeError, LookupError, AttributeError, OSError) as exc:
+        # the readers check every field they know; this catches what a hostile file still finds, in one line
+        # (LookupError: also an XML declaration naming an unknown encoding)
         msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
         raise CalibrationError(f"{path}: not a readable {fmt} calibration ({msg})") from None
     return check_cameras(cams, path)

@@ -57,7 +57,8 @@ def parse_camera_mapping(text: str) -> dict[str, str]:
 def _explicit(calib: list[str], stems: list[str], explicit: dict[str, str]) -> list[int]:
     unknown_in = sorted(set(explicit) - set(stems))
     if unknown_in:
-        raise AdafuseError(f"--cameras names input(s) {_short(unknown_in)} that are not among the inputs {_short(stems)}")
+        raise AdafuseError(f"--cameras names input(s) {_short(unknown_in)} that are not among the inputs "
+                           f"{_short(stems)}")
     missing = [s for s in stems if s not in explicit]
     if missing:
         raise AdafuseError(f"--cameras gives no camera for input(s) {_short(missing)}; map every input")

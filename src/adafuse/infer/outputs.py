@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -18,8 +19,54 @@ from adafuse.io import export, markers
 from adafuse.io.atomic import atomic_open
 from adafuse.io.keypoints import SKELETONS
 
-if TYPE_CHECKING:
-    from adafuse.infer.pipeline import InferenceResult
+
+@dataclass
+class InferenceResult:
+    """Everything one run produced (arrays as NumPy; T frames, V cameras, J joints of the run's skeleton).
+
+    Attributes:
+        joints: (T, J, 3) final world joints in metres (filtered when a filter was asked for), NaN = missing.
+        joints_raw: (T, J, 3) triangulated joints before any filter.
+        valid: (T, J) bool, triangulated in this frame.
+        n_views: (T, J) cameras used per joint.
+        used: (T, V, J) bool, camera used for the joint.
+        joints_2d: (T, V, J, 2) fused 2D joints in image pixels (what was triangulated).
+        confidence: (T, V, J) fused heatmap confidence.
+        reprojection_error: (T, V, J) pixels between the 3D joint's projection and the fused 2D joints.
+        detections: (T, V, J, 3) the input 2D detections (keypoints mode), else None.
+        reprojection_error_input: (T, V, J) pixels to the input detections (keypoints mode), else None.
+        frames: T frame numbers; indices: their positions in the input sequence (video frame index);
+        camera_names: V names; joint_names: J names.
+        fps: frame rate; method: the method that ran.
+        summary: the summary dict written to summary.json.
+        outputs: output name -> path.
+        messages: what could not be used, one line each.
+        skeleton: the input keypoints' skeleton (keypoints mode), else None.
+        candidates: (keypoints mode) for each frame and view the (P, K, 3) detections of every person in the
+            input (the overlays draw them all), else None.
+    """
+
+    joints: np.ndarray
+    joints_raw: np.ndarray
+    valid: np.ndarray
+    n_views: np.ndarray
+    used: np.ndarray
+    joints_2d: np.ndarray
+    confidence: np.ndarray
+    reprojection_error: np.ndarray
+    detections: np.ndarray | None
+    reprojection_error_input: np.ndarray | None
+    frames: list[int]
+    indices: list[int]
+    camera_names: list[str]
+    joint_names: list[str]
+    fps: float
+    method: str
+    summary: dict[str, Any] = field(default_factory=dict)
+    outputs: dict[str, str] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)
+    skeleton: str | None = None
+    candidates: list[list[np.ndarray]] | None = None
 
 
 def _nanstat(x: np.ndarray, fn: Callable) -> float | None:
@@ -208,15 +255,24 @@ def plot_3d(path: Path, joints: np.ndarray, centers: np.ndarray | None, names: S
 
 
 def opensim_markers(result: InferenceResult) -> tuple[np.ndarray, list[str]]:
-    """The markers of the TRC / C3D: Pose2Sim's marker set and order for its skeletons (``adafuse.io.markers``:
-    what its OpenSim models scale and track), else every joint under its own (or Pose2Sim-style) name.
+    """The markers of the TRC / C3D.
+
+    For Pose2Sim's skeletons (BODY_25B, BODY_25, HALPE_26, COCO_17 input, ``joints = "input"``): first Pose2Sim's
+    markers, in its TRC order and under its names (``adafuse.io.markers``: what its OpenSim models scale and
+    track; BODY_25's MidHip is Pose2Sim's CHip, COCO_17's Neck the mean of the shoulders), then every other input
+    keypoint under its own name (BODY_25B's eyes and ears), so no keypoint is lost. Else every joint under its own
+    (or, for the paper's 15, a Pose2Sim-style) name.
 
     Returns:
         ((T, M, 3) marker positions in world metres, M names).
     """
     sk = result.skeleton
     if sk is not None and sk in markers.TRC_MARKERS and list(result.joint_names) == list(SKELETONS[sk]):
-        return markers.marker_points(result.joints, sk)
+        pts, names = markers.marker_points(result.joints, sk)
+        taken = {s[0] for _, s in markers.TRC_MARKERS[sk] if len(s) == 1}
+        rest = [j for j in range(len(result.joint_names)) if j not in taken]
+        return (np.concatenate([pts, result.joints[:, rest]], 1),
+                names + [result.joint_names[j] for j in rest])
     return result.joints, [export.MARKER_NAMES.get(n, n) for n in result.joint_names]
 
 

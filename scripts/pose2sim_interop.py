@@ -61,24 +61,25 @@ def main() -> None:
     for method in args.methods:
         out = Path(args.out) / f"single-{method}"
         s = trial(single, out, method)
-        trc, names, rate = read_trc(out / "joints3d.trc")
+        trc_all, names_all, rate = read_trc(out / "joints3d.trc")
         c3d_pts, c3d_names, axes = read_c3d(out / "joints3d.c3d")
-        assert names == ref_names, (names, ref_names)
+        names = names_all[: len(ref_names)]  # Pose2Sim's markers first, then the other keypoints
+        trc = trc_all[:, : len(ref_names)]
         d = np.linalg.norm(trc - ref, axis=-1) * 1000  # mm, (T, M)
         per_marker = {n: round(float(np.nanmedian(d[:, i])), 1) for i, n in enumerate(names)}
-        ok = np.isfinite(trc).all(-1)
+        ok = np.isfinite(trc_all).all(-1)
         report["single_trial"][method] = {
             "method": s["method"],
             "median_px_to_detections": s["median_px_to_detections"],
             "per_camera_median_px_to_detections": {c: v["median_px_to_detections"] for c, v in s["cameras"].items()},
             "per_camera_mean_px_to_detections": {c: v["mean_px_to_detections"] for c, v in s["cameras"].items()},
             "frames_used_per_camera": {c: v["frames_used"] for c, v in s["cameras"].items()},
-            "trc_markers": len(names), "same_marker_names_and_order_as_pose2sim": names == ref_names,
+            "trc_markers": len(names_all), "pose2sim_markers_first_in_its_order": names == ref_names,
             "to_pose2sim_trc_mm": {"median": round(float(np.nanmedian(d)), 1), "mean": round(float(np.nanmean(d)), 1),
                                    "p90": round(float(np.nanpercentile(d, 90)), 1)},
             "to_pose2sim_trc_median_mm_per_marker": per_marker,
-            "c3d_axes": axes, "c3d_labels_equal_trc": c3d_names == names,
-            "c3d_minus_trc_max_m": float(np.abs(c3d_pts[ok] - trc[ok]).max()),
+            "c3d_axes": axes, "c3d_labels_equal_trc": c3d_names == names_all,
+            "c3d_minus_trc_max_m": float(np.abs(c3d_pts[ok] - trc_all[ok]).max()),
         }
     mp = root / "multiperson"
     if (mp / "pose").is_dir():

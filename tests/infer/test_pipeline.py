@@ -62,16 +62,20 @@ def test_outputs_and_summary(tmp_path):
         assert z["joints"].shape == (8, 25, 3) and list(z["camera_names"]) == res.camera_names
     doc = json.loads((out / "joints3d.json").read_text())
     assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "Nose" and "RHeel" in doc["joint_names"]
-    # every BODY_25B keypoint reaches OpenSim's inputs, under the skeleton's own names
+    # every BODY_25B keypoint reaches OpenSim's inputs: Pose2Sim's 21 markers first, in its order (what its
+    # OpenSim model uses), then the eyes and ears under the skeleton's own names
+    from adafuse.io.markers import marker_names
+
     trc = (out / "joints3d.trc").read_text().splitlines()
-    assert [x for x in trc[3].split("\t")[2:] if x] == res.joint_names and len(res.joint_names) == 25
+    labels_trc = [x for x in trc[3].split("\t")[2:] if x]
+    assert labels_trc[:21] == marker_names("BODY_25B") and sorted(labels_trc) == sorted(res.joint_names)
     import c3d
 
     with open(out / "joints3d.c3d", "rb") as f:
         reader = c3d.Reader(f)
         labels = [x.strip() for x in reader.point_labels]
         n = sum(1 for _ in reader.read_frames())
-    assert labels == res.joint_names and len(labels) == 25 and n == 8
+    assert labels == labels_trc and len(labels) == 25 and n == 8
 
 
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
@@ -99,8 +103,11 @@ def test_numpy_keypoints_and_frame_range(tmp_path):
 def test_match_cameras():
     assert match_cameras(["cam_01", "cam_02"], ["cam02_json", "cam01_json"]) == ([1, 0], "by camera number")
     assert match_cameras(["a", "b"], ["b", "a"]) == ([1, 0], "by name")
-    assert match_cameras(["left", "right"], ["x", "y"])[1] == "by order"
-    with pytest.raises(AdafuseError, match="cannot match"):
+    # never by sorted order (view_a..view_d against cam_1..cam_4 were paired alphabetically, 1.3 m off)
+    with pytest.raises(AdafuseError, match="--cameras x=left,y=right"):
+        match_cameras(["left", "right"], ["x", "y"])
+    assert match_cameras(["left", "right"], ["x", "y"], {"x": "right", "y": "left"}) == ([1, 0], "by mapping")
+    with pytest.raises(AdafuseError, match="cannot tell"):
         match_cameras(["a", "b", "c"], ["x", "y"])
 
 

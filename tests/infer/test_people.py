@@ -10,6 +10,7 @@ import torch
 
 from adafuse.config.infer import InferConfig, PeopleConfig
 from adafuse.errors import AdafuseError
+from adafuse.infer.outputs import opensim_markers
 from adafuse.infer.pipeline import InferenceInputs, run_inference
 from adafuse.io.export import read_trc
 
@@ -75,7 +76,8 @@ def test_every_person_is_reconstructed_with_its_own_detections(tmp_path):
     assert z["joints"].shape == (12, 3, 25, 3) and z["person_ids"].tolist() == res.person_ids
     for i, r in zip(res.person_ids, res.people):
         pts, names, fps = read_trc(tmp_path / "out" / f"joints3d_person{i}.trc")
-        assert pts.shape == (12, 25, 3) and fps == 30.0 and names[0] == "Nose"
+        assert pts.shape == (12, 25, 3) and fps == 30.0
+        assert names == opensim_markers(r)[1] and "Nose" in names  # the markers of the one-person TRC
         assert (tmp_path / "out" / f"joints3d_person{i}.c3d").stat().st_size > 0
     ppl = res.summary["people"]
     assert ppl["seen"] == 3 and all(v["segments"] == [[0, 11]] for v in ppl["ids"].values())

@@ -16,6 +16,7 @@ BENCHMARKS = {
     "generate": "synthetic dataset generation speed and occluded fraction",
     "backbone": "SimpleBaseline and pretrained BlazePose per-view inference time",
     "infer": "adafuse infer on a 6-camera, 300-frame keypoint recording (frames/s), start-up time, video-mode backbone share",
+    "multiperson": "association ms/frame (4 people, 6 cameras, synthetic) and adafuse infer --people 4 frames/s",
 }
 
 

@@ -170,6 +170,14 @@ def _newton_step(x: Tensor, target: Tensor, dist: Tensor) -> Tensor:
     return torch.stack([su, sv], -1)
 
 
+
+def _det3(M: Tensor) -> Tensor:
+    """Determinants of (*, 3, 3) matrices by the cofactor formula (elementwise: no LAPACK call per validation)."""
+    a, b, c = M[..., 0, 0], M[..., 0, 1], M[..., 0, 2]
+    d, e, f = M[..., 1, 0], M[..., 1, 1], M[..., 1, 2]
+    g, h, i = M[..., 2, 0], M[..., 2, 1], M[..., 2, 2]
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
 @dataclass(frozen=True)
 class Cameras:
     """A batch of pinhole cameras with OpenCV distortion; every field has the same leading shape ``(*)``.
@@ -234,22 +242,27 @@ class Cameras:
         return cams
 
     def validate(self, atol: float = 1e-4) -> None:
-        """Raise ``CalibrationError`` naming the first camera with NaN values, a singular K or a non-rotation R."""
-        for name, x in (("K", self.K), ("R", self.R), ("t", self.t), ("dist", self.dist), ("size", self.size)):
-            bad = ~torch.isfinite(x).flatten(self.K.dim() - 2).all(-1)
-            if bad.any():
-                raise CalibrationError(f"camera {self._label(bad)}: {name} has NaN or infinite values")
-        det_k = torch.linalg.det(self.K.double())
-        scale = self.K.double().abs().amax((-1, -2)) ** 3
-        bad = det_k.abs() <= 1e-12 * scale
-        if bad.any():
-            raise CalibrationError(f"camera {self._label(bad)}: K is singular (det {det_k[bad].flatten()[0]:.3g})")
+        """Raise ``CalibrationError`` naming the first camera with NaN values, a singular K or a non-rotation R.
+
+        (Called by every triangulation: the common all-good case is one reduction, the naming only on failure.)
+        """
+        parts = (("K", self.K), ("R", self.R), ("t", self.t), ("dist", self.dist), ("size", self.size))
+        if not bool(torch.isfinite(torch.cat([x.reshape(-1).double() for _, x in parts])).all()):
+            for name, x in parts:
+                bad = ~torch.isfinite(x).flatten(self.K.dim() - 2).all(-1)
+                if bad.any():
+                    raise CalibrationError(f"camera {self._label(bad)}: {name} has NaN or infinite values")
+        K = self.K.double()
+        det_k = _det3(K)
+        bad_k = det_k.abs() <= 1e-12 * K.abs().amax((-1, -2)) ** 3
         R = self.R.double()
-        eye = torch.eye(3, dtype=R.dtype)
-        orth = (R @ R.transpose(-1, -2) - eye).abs().amax((-1, -2))
-        bad = (orth > atol) | ((torch.linalg.det(R) - 1).abs() > atol)
-        if bad.any():
-            raise CalibrationError(f"camera {self._label(bad)}: R is not a rotation (R R^T != I or det != 1)")
+        orth = (R @ R.transpose(-1, -2) - torch.eye(3, dtype=R.dtype)).abs().amax((-1, -2))
+        bad_r = (orth > atol) | ((_det3(R) - 1).abs() > atol)
+        if not bool((bad_k | bad_r).any()):
+            return
+        if bad_k.any():
+            raise CalibrationError(f"camera {self._label(bad_k)}: K is singular (det {det_k[bad_k].flatten()[0]:.3g})")
+        raise CalibrationError(f"camera {self._label(bad_r)}: R is not a rotation (R R^T != I or det != 1)")
 
     def _label(self, bad: Tensor) -> str:
         idx = tuple(int(i) for i in torch.nonzero(bad)[0])

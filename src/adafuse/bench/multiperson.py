@@ -6,13 +6,14 @@ missing joints, the candidates of each view shuffled; our 15 joints.
 
 Figures (one JSON object):
 - ``association_ms_per_frame``: ``adafuse.people.association.Associator`` on one frame's candidates (all 6 views,
-  4 people), mean over the frames after one warm-up frame; ``association_people_found`` the fraction of
+  4 people), mean wall time over the frames after one warm-up frame (``association_cpu_ms_per_frame``: the
+  process's CPU time, less sensitive to a loaded machine); ``association_people_found`` the fraction of
   (frame, person) pairs found as one person whose views hold only that person's detections;
 - ``frames_per_s``: ``adafuse infer --people 4 --method adafuse`` (the shipped weight net) on the same scene
   written as OpenPose JSON + a calibration TOML, inside the run (the frame loop: association, tracking, selection,
   heatmaps, engine; ``summary.json``'s ``frames_per_s``); ``run_s`` the whole call; ``run_association_ms_per_frame``
   association inside that run;
-- ``goals``: the issue's (association <= 5 ms per frame).
+- ``goals``: the issue's (association <= 5 ms per frame); ``load_average``: ``os.getloadavg()`` at the end.
 """
 
 from __future__ import annotations
@@ -64,12 +65,14 @@ def run(args: argparse.Namespace) -> dict:
     cams, world, dets = scene(frames, views, people, args.seed)
     assoc = Associator(cams)
     assoc(dets[0].candidates)  # warm-up
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = [assoc(d.candidates) for d in dets[1:]]
     ms = 1000 * (time.perf_counter() - t0) / max(frames - 1, 1)
+    cpu_ms = 1000 * (time.process_time() - c0) / max(frames - 1, 1)
     found = float(np.mean([found_fraction(f, d.truth) for f, d in zip(out, dets[1:])]))
     result: dict = {"frames": frames, "cameras": views, "people": people, "joints": 15,
                     "threads": torch.get_num_threads(), "association_ms_per_frame": round(ms, 2),
+                    "association_cpu_ms_per_frame": round(cpu_ms, 2),
                     "association_people_found": round(found, 4)}
     from adafuse.config.infer import InferConfig, PeopleConfig
     from adafuse.infer.pipeline import InferenceInputs, run_inference

@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "generate": ("adafuse.data.generate.cli", "render an Occlusion-Person-style synthetic multi-view dataset"),
     "train": ("adafuse.train.cli", "train the 2D backbone or the fusion weight network"),
     "evaluate": ("adafuse.eval.cli", "run NoFuse/HeuristicFuse/ScoreFuse/RANSAC/AdaFuse and write a report"),
+    "evaluate-people": ("adafuse.eval.multiperson", "several people on synthetic keypoint scenes: PCP, MPJPE, AP, "
+                        "missed/false people, ID switches, per method and rig; writes docs/multiperson.*"),
     "infer": ("adafuse.infer.cli", "3D poses from your own calibrated cameras (videos, images or 2D keypoints)"),
     "bench": ("adafuse.bench.cli", "benchmarks; prints one JSON object with --json"),
     "models": ("adafuse.models.cli", "fetch and list pretrained model files"),

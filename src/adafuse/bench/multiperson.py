@@ -27,10 +27,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adafuse.io.calibration import save_calibration
-from adafuse.io.keypoints import write_openpose_json
 from adafuse.people.association import Associator
-from adafuse.people.synthetic import detect, ring_cameras, walking_people
+from adafuse.people.synthetic import detect, ring_cameras, walking_people, write_scene
 
 
 def scene(frames: int, views: int, people: int, seed: int):
@@ -78,18 +76,11 @@ def run(args: argparse.Namespace) -> dict:
     from adafuse.infer.pipeline import InferenceInputs, run_inference
 
     with tempfile.TemporaryDirectory(prefix="adafuse-bench-multiperson-") as tmp:
-        root = Path(tmp)
-        calib = root / "calib.toml"
-        save_calibration(cams, calib)
-        for v, name in enumerate(cams.names):
-            d = root / "pose" / f"{name}_json"
-            d.mkdir(parents=True)
-            for t in range(frames):
-                write_openpose_json(d / f"{name}.{t:04d}.json", list(dets[t].candidates[v]))
+        calib, pose = write_scene(Path(tmp), cams, dets)
         cfg = InferConfig(method="adafuse", overlays=0, plot=False, fps=30.0, skeleton="OCCLUSION_PERSON",
                           people=PeopleConfig(count=str(people)))
         t0 = time.perf_counter()
-        res = run_inference(InferenceInputs(calib, root / "out", [root / "pose"]), cfg, progress=False,
+        res = run_inference(InferenceInputs(calib, Path(tmp) / "out", [pose]), cfg, progress=False,
                             log=lambda m: None)
         result["run_s"] = round(time.perf_counter() - t0, 2)
     result["frames_per_s"] = res.summary["frames_per_s"]

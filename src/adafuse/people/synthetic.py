@@ -13,6 +13,7 @@ Used by the tests of ``adafuse.people``, by ``adafuse bench multiperson`` and by
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -251,3 +252,25 @@ def _false_detection(cam: Cameras, J: int, rng: np.random.Generator, blob: bool)
             if np.isfinite(xy).all() and (xy > 0).all() and (xy[:, 0] < W).all() and (xy[:, 1] < H).all():
                 break
     return np.concatenate([xy, rng.uniform(0.4, 1.0, (J, 1))], -1)
+
+
+def write_scene(root: str | Path, cams: Cameras, frames: list[Detections]) -> tuple[Path, Path]:
+    """Write a scene as a user has it: ``root/calib.toml`` (``adafuse.io.calibration``) and OpenPose JSON per camera
+    folder ``root/pose/<camera>_json/<camera>.NNNN.json`` (every candidate of the frame, shuffled as detected).
+
+    Returns:
+        (calibration path, pose folder).
+    """
+    from adafuse.io.calibration import save_calibration
+    from adafuse.io.keypoints import write_openpose_json
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    calib = root / "calib.toml"
+    save_calibration(cams, calib)
+    for v, name in enumerate(cams.names):
+        d = root / "pose" / f"{name}_json"
+        d.mkdir(parents=True, exist_ok=True)
+        for t, det in enumerate(frames):
+            write_openpose_json(d / f"{name}.{t:04d}.json", list(det.candidates[v]))
+    return calib, root / "pose"

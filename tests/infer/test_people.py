@@ -131,3 +131,23 @@ def test_an_unknown_person_id_is_refused(tmp_path):
     with pytest.raises(AdafuseError, match="person 7 was not seen"):
         run_inference(InferenceInputs(calib, tmp_path / "o", [pose]), _cfg("1", "7"), progress=False,
                       log=lambda m: None)
+
+
+def test_the_cli_flags_reach_the_run(tmp_path, capsys):
+    from adafuse.cli import main
+
+    calib, pose, world = _trial(tmp_path)
+    out = tmp_path / "cli"
+    rc = main(["infer", "--calib", str(calib), "--keypoints", str(pose), "--out", str(out), "--fps", "30",
+               "--method", "scorefuse", "--people", "2", "--person-select", "moving", "--overlays", "0", "--no-plot",
+               "--quiet"])
+    assert rc == 0
+    z = np.load(out / "joints3d.npz")
+    assert z["joints"].shape[:2] == (12, 2)
+    who = sorted(_match(z["joints"][:, k], world)[0] for k in range(2))
+    assert who == [0, 1]  # the two walkers, not the still bystander
+    assert sorted(p.name for p in out.glob("joints3d_person*.trc")) == sorted(
+        f"joints3d_person{i}.trc" for i in z["person_ids"])
+    with pytest.raises(SystemExit):
+        main(["infer", "--help"])
+    assert "--people" in capsys.readouterr().out

@@ -89,3 +89,11 @@ def test_bad_inputs():
         net(torch.zeros(2, 3, 8, 8))
     with pytest.raises(ShapeError, match="cams_hm"):
         net(torch.zeros(1, 2, 1, 8, 8))
+
+
+@pytest.mark.parametrize("k", [2, 3, 4])
+def test_block_max_equals_torch_max_pool(k):
+    from adafuse.fusion.weightnet import BlockMax
+
+    x = torch.randn(6, 1, 29, 34, generator=torch.Generator().manual_seed(k))
+    assert torch.equal(BlockMax(k)(x), torch.nn.functional.max_pool2d(x, k))

@@ -125,3 +125,17 @@ def test_bad_inputs():
         cams.project(torch.zeros(2, 5, 2))
     with pytest.raises(ShapeError, match="pts must have shape"):
         cams.undistort_points(torch.zeros(2, 5, 3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.integers(1, 4), max_size=4), min_size=1, max_size=4))
+def test_broadcast_shapes_follows_torch(shapes):
+    from adafuse.geometry.camera import broadcast_shapes
+
+    try:
+        expected = torch.broadcast_tensors(*(torch.empty(s) for s in shapes))[0].shape
+    except RuntimeError:
+        with pytest.raises(ShapeError):
+            broadcast_shapes(*shapes)
+    else:
+        assert broadcast_shapes(*shapes) == expected

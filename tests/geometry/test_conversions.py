@@ -31,6 +31,14 @@ def test_rodrigues_matches_opencv():
     )
 
 
+def test_rodrigues_of_zero_and_tiny_vectors_is_the_identity_to_first_order():
+    r = torch.tensor([[0.0, 0.0, 0.0], [1e-9, -2e-9, 3e-9]], dtype=torch.float64)
+    R = rodrigues_to_matrix(r)
+    torch.testing.assert_close(R[0], torch.eye(3, dtype=R.dtype), atol=0, rtol=0)
+    skew = torch.tensor([[0, -3e-9, -2e-9], [3e-9, 0, -1e-9], [2e-9, 1e-9, 0]], dtype=torch.float64)
+    torch.testing.assert_close(R[1], torch.eye(3, dtype=R.dtype) + skew, atol=1e-17, rtol=0)
+
+
 @settings(max_examples=50, deadline=None)
 @given(v=st.lists(st.floats(-1, 1), min_size=3, max_size=3), angle=st.floats(1e-3, math.pi - 1e-3))
 def test_rodrigues_round_trip(v, angle):

@@ -110,3 +110,13 @@ def test_bad_shapes(tmp_path):
         export.write_trc(tmp_path / "a.trc", np.zeros((3, 5, 2)), NAMES, 60)
     with pytest.raises(ShapeError, match="names"):
         export.write_c3d(tmp_path / "a.c3d", np.zeros((3, 4, 3)), NAMES, 60)
+
+
+def test_write_json_turns_every_non_finite_number_into_null(tmp_path):
+    from adafuse.io.export import write_json
+
+    data = {"a": np.array([[1.0, np.nan], [np.inf, 2.0]], np.float32), "b": np.float64(np.nan), "c": [1.5, -np.inf],
+            "d": np.arange(3), "e": (np.array([True]), {"f": float("nan")})}
+    doc = json.loads((write_json(tmp_path / "x.json", data)).read_text())
+    assert doc == {"a": [[1.0, None], [None, 2.0]], "b": None, "c": [1.5, None], "d": [0, 1, 2],
+                   "e": [[True], {"f": None}]}

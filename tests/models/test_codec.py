@@ -2,7 +2,9 @@ import pytest
 import torch
 
 from adafuse.errors import ShapeError
-from adafuse.models.codec import argmax, decode, encode, soft_argmax
+from hypothesis import given, settings, strategies as st
+
+from adafuse.models.codec import argmax, decode, encode, flat_argmax, soft_argmax
 
 
 def _joints(n=200, lo=5.0, hi=27.0, seed=0):
@@ -82,3 +84,24 @@ def test_bad_inputs():
         decode(torch.zeros(8, 8))
     with pytest.raises(ShapeError, match="method"):
         decode(torch.zeros(1, 8, 8), "nope")
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 7), st.integers(1, 9), st.integers(1, 4), st.integers(0, 2**31 - 1))
+def test_flat_argmax_is_the_first_maximum_in_row_major_order(h, w, levels, seed):
+    # few distinct values: ties everywhere, the case where the row-maxima route could pick another cell
+    g = torch.Generator().manual_seed(seed)
+    hm = torch.randint(0, levels, (5, h, w), generator=g).float()
+    ref_val, ref_idx = hm.flatten(-2).max(-1)
+    first = torch.tensor([int(torch.nonzero(m.flatten() == m.max())[0]) for m in hm])
+    val, idx = flat_argmax(hm)
+    assert torch.equal(val, ref_val) and torch.equal(idx, first)
+
+
+def test_encode_amplitude_scales_each_gaussian_and_zeroes_missing_joints():
+    joints = torch.tensor([[[3.2, 4.7], [float("nan"), 1.0], [6.0, 2.0]]])
+    amp = torch.tensor([[0.5, 0.9, 0.0]])
+    plain, _ = encode(joints, (9, 8), 1.5)
+    scaled, _ = encode(joints, (9, 8), 1.5, amp)
+    assert torch.allclose(scaled, plain * amp[..., None, None])
+    assert scaled[0, 1].abs().sum() == 0 and scaled[0, 2].abs().sum() == 0 and scaled[0, 0].max() > 0.4

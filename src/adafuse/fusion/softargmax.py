@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from adafuse.errors import ShapeError
+from adafuse.models.codec import flat_argmax
 
 __all__ = ["heatmap_softmax", "soft_argmax", "to_image"]
 
@@ -64,7 +65,7 @@ def soft_argmax(
         raise ValueError(f"temperature must be > 0, got {temperature}")
     h, w = heatmaps.shape[-2:]
     flat = heatmaps.flatten(-2)
-    maxval, arg = flat.max(-1)
+    maxval, arg = flat_argmax(heatmaps)
     dt, dev = heatmaps.dtype, heatmaps.device
     # softmax, window and renormalisation in one: the softmax's own normalisation cancels in the renormalisation.
     # Exponents are clamped at -80 (exp(-80) ~ 2e-35 next to the peak's 1: no visible change), because torch.exp

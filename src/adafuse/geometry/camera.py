@@ -9,10 +9,20 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Sequence
 
+import numpy as np
 import torch
 from torch import Tensor
 
 from adafuse.errors import CalibrationError, ShapeError
+
+
+def broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
+    """The broadcast of ``shapes`` (``ShapeError`` if they do not broadcast). NumPy's rule, not
+    ``torch.broadcast_shapes``: torch's first call imports sympy (~1.5 s of every CLI start)."""
+    try:
+        return torch.Size(np.broadcast_shapes(*(tuple(s) for s in shapes)))
+    except ValueError:
+        raise ShapeError(f"shapes {[tuple(s) for s in shapes]} do not broadcast") from None
 
 
 def check_shape(name: str, x: Tensor, trailing: Sequence[int | None]) -> None:
@@ -78,7 +88,7 @@ def undistort_normalized(xd: Tensor, dist: Tensor, max_iter: int = 50, tol: floa
     target_f = target if all_finite else torch.where(finite.unsqueeze(-1), target, torch.zeros((), dtype=work))
     if target.dim() < 2:
         raise ShapeError(f"xd must have shape (*, N, 2), got {tuple(xd.shape)}")
-    lead = torch.broadcast_shapes(target.shape[:-1], d.shape[:-1])
+    lead = broadcast_shapes(target.shape[:-1], d.shape[:-1])
     N = lead[-1]
     with torch.no_grad():
         tu = target_f[..., 0].detach().expand(lead).reshape(-1, N)

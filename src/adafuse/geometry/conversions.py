@@ -17,7 +17,7 @@ import torch
 from torch import Tensor
 
 from adafuse.errors import ShapeError
-from adafuse.geometry.camera import Cameras, check_shape
+from adafuse.geometry.camera import Cameras, broadcast_shapes, check_shape
 
 __all__ = [
     "rodrigues_to_matrix",
@@ -37,10 +37,12 @@ __all__ = [
 def rodrigues_to_matrix(rvec: Tensor) -> Tensor:
     """Rodrigues (axis-angle) vectors (*, 3) -> rotation matrices (*, 3, 3), as ``cv2.Rodrigues``."""
     check_shape("rvec", rvec, (3,))
-    flat = rvec.reshape(-1, 3)
-    from kornia.geometry.conversions import axis_angle_to_rotation_matrix  # kornia's import takes ~0.5 s
-
-    return axis_angle_to_rotation_matrix(flat).reshape(*rvec.shape[:-1], 3, 3)
+    # exp of the skew-symmetric matrix [r]x is Rodrigues' formula, exact at every angle (0 included); torch's
+    # matrix_exp rather than kornia here: importing kornia costs ~1.5 s of every CLI start that reads a calibration
+    x, y, z = rvec.unbind(-1)
+    zero = torch.zeros_like(x)
+    skew = torch.stack([zero, -z, y, z, zero, -x, -y, x, zero], -1).reshape(*rvec.shape[:-1], 3, 3)
+    return torch.linalg.matrix_exp(skew)
 
 
 def matrix_to_rodrigues(R: Tensor) -> Tensor:
@@ -160,7 +162,7 @@ def crop_affine(
     size = _as_size(size, "size", center)
     out = _as_size(out_size, "out_size", center)
     rot = torch.as_tensor(rotation_deg, dtype=center.dtype, device=center.device)
-    lead = torch.broadcast_shapes(center.shape[:-1], size.shape[:-1], out.shape[:-1], rot.shape)
+    lead = broadcast_shapes(center.shape[:-1], size.shape[:-1], out.shape[:-1], rot.shape)
     center, size, out = center.expand(*lead, 2), size.expand(*lead, 2), out.expand(*lead, 2)
     th = rot.expand(lead) * (math.pi / 180.0)
     cos, sin = torch.cos(th), torch.sin(th)

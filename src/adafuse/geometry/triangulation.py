@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from adafuse.errors import ShapeError
-from adafuse.geometry.camera import Cameras, check_shape, distort_planar
+from adafuse.geometry.camera import Cameras, broadcast_shapes, check_shape, distort_planar
 
 __all__ = ["Triangulation", "triangulate", "triangulate_ransac"]
 
@@ -78,8 +78,8 @@ def _check(cams: Cameras, points: Tensor, weights: Tensor | None) -> tuple[Camer
             f"cams has {cams.shape[-1]} views (shape {tuple(cams.shape)}) but points has {V} (shape {tuple(points.shape)})"
         )
     try:
-        lead = torch.broadcast_shapes(cams.shape[:-1], points.shape[:-3])
-    except RuntimeError:
+        lead = broadcast_shapes(cams.shape[:-1], points.shape[:-3])
+    except ShapeError:
         raise ShapeError(
             f"cams shape {tuple(cams.shape)} does not broadcast with points shape {tuple(points.shape)} (*, V, N, 2)"
         ) from None

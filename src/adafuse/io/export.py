@@ -7,6 +7,7 @@ and ``names``: J marker names. TRC and C3D may change the up axis (``up="y"`` fo
 from __future__ import annotations
 
 import json
+import math
 import struct
 from pathlib import Path
 from typing import Any, Sequence
@@ -41,10 +42,16 @@ def to_y_up(joints: np.ndarray) -> np.ndarray:
 def write_json(path: str | Path, data: dict[str, Any], indent: int | None = 1) -> Path:
     """Write a JSON document atomically (NaN written as null)."""
     def clean(v: Any) -> Any:
-        if isinstance(v, np.ndarray):
-            return clean(v.tolist())
+        if type(v) is float:  # the bulk of a joints file first: one type check per number
+            return v if math.isfinite(v) else None
         if isinstance(v, (list, tuple)):
             return [clean(x) for x in v]
+        if isinstance(v, np.ndarray):
+            if v.dtype.kind == "f":  # NaN -> None in one array pass, no per-number walk
+                obj = v.astype(object)
+                obj[~np.isfinite(v)] = None
+                return obj.tolist()
+            return v.tolist() if v.dtype.kind in "biu" else clean(v.tolist())
         if isinstance(v, dict):
             return {str(k): clean(x) for k, x in v.items()}
         if isinstance(v, (float, np.floating)):
@@ -75,9 +82,12 @@ def write_joints_json(
     joints = _check(joints, names)
     if len(frames) != joints.shape[0]:
         raise ShapeError(f"frames has {len(frames)} entries, joints has {joints.shape[0]} frames")
+    rows = joints.tolist()  # (T, J, 3) lists; a joint with any missing coordinate is null
+    for t, j in zip(*np.nonzero(~np.isfinite(joints).all(-1))):
+        rows[t][j] = None
     records = []
     for t, n in enumerate(frames):
-        rec: dict[str, Any] = {"frame": int(n), "joints": [None if not np.isfinite(p).all() else p for p in joints[t]]}
+        rec: dict[str, Any] = {"frame": int(n), "joints": rows[t]}
         for k, v in (extra or {}).items():
             rec[k] = np.asarray(v)[t]
         records.append(rec)

@@ -193,12 +193,16 @@ def _bad_json(path: Path, what: str) -> AdafuseError:
     return AdafuseError(f"{path}: not an OpenPose JSON file ({what})")
 
 
+_NUMBER_TYPES = {int, float}
+
+
 def _person_array(path: Path, i: int, person: object) -> np.ndarray | None:
     """(K, 3) keypoints of person ``i`` of a file, or None for an empty entry (``"pose_keypoints_2d": []``)."""
     if not isinstance(person, dict):
         raise _bad_json(path, f"people[{i}] is {type(person).__name__}, not an object")
     flat = person.get("pose_keypoints_2d", [])
-    if not isinstance(flat, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in flat):
+    # json.loads gives exactly int or float for numbers (bool and None are other types): one C-level pass
+    if not isinstance(flat, list) or not set(map(type, flat)) <= _NUMBER_TYPES:
         raise _bad_json(path, f"people[{i}].pose_keypoints_2d is not a flat list of numbers")
     if not flat:
         return None
@@ -284,7 +288,7 @@ def frame_numbers(files: Sequence[Path], folder: str | Path = "") -> list[int]:
             f"'{pattern[0]}<frame>{pattern[1]}', so their frame numbers are unclear; rename or remove them"
         )
     numbers = [p[1] for p in parts]  # type: ignore[index]
-    twice = sorted({n for n in numbers if numbers.count(n) > 1})
+    twice = sorted(n for n, c in Counter(numbers).items() if c > 1)
     if twice:
         dup = [f.name for f, n in zip(files, numbers) if n == twice[0]]
         raise AdafuseError(f"{folder}: frame {twice[0]} is given by several files ({_listing(dup)})"

@@ -24,13 +24,16 @@ def _hm_size(size: Sequence[int] | int) -> tuple[int, int]:
     return int(size[0]), int(size[1])
 
 
-def encode(joints: Tensor, size: Sequence[int] | int, sigma: float) -> tuple[Tensor, Tensor]:
+def encode(joints: Tensor, size: Sequence[int] | int, sigma: float, amplitude: Tensor | None = None
+           ) -> tuple[Tensor, Tensor]:
     """Gaussian target heatmaps.
 
     Args:
         joints: (*, J, 2) joint positions in heatmap pixels (NaN: missing).
         size: (width, height) of the heatmaps.
         sigma: Gaussian standard deviation in heatmap pixels.
+        amplitude: (*, J) peak of each Gaussian, or None for 1 (applied to the (h,) factor before the outer
+            product: one pass over the heatmaps, not two).
 
     Returns:
         heatmaps (*, J, h, w) in [0, 1] (all zeros for a missing joint) and inside (*, J) bool, True where the joint
@@ -48,9 +51,28 @@ def encode(joints: Tensor, size: Sequence[int] | int, sigma: float) -> tuple[Ten
     ys = torch.arange(h, dtype=dtype, device=joints.device)
     gx = torch.exp(-((xs - pos[..., 0:1]) ** 2) / (2 * sigma**2))  # (*, J, w)
     gy = torch.exp(-((ys - pos[..., 1:2]) ** 2) / (2 * sigma**2))  # (*, J, h)
-    heatmaps = gy.unsqueeze(-1) * gx.unsqueeze(-2) * finite[..., None, None]
+    scale = finite.to(dtype) if amplitude is None else torch.where(finite, amplitude.to(dtype), 0.0)
+    heatmaps = (gy * scale.unsqueeze(-1)).unsqueeze(-1) * gx.unsqueeze(-2)
     inside = finite & (pos[..., 0] >= -0.5) & (pos[..., 0] <= w - 0.5) & (pos[..., 1] >= -0.5) & (pos[..., 1] <= h - 0.5)
     return heatmaps, inside
+
+
+def flat_argmax(heatmaps: Tensor) -> tuple[Tensor, Tensor]:
+    """Maximum of each heatmap and its index in the flattened heatmap (the first one in row-major order on ties,
+    as ``heatmaps.flatten(-2).max(-1)``), found from the row maxima: torch's CPU arg-max over a whole heatmap is
+    ~10x slower than a max, so only the (h,) row maxima and one (w,) row go through an arg-max.
+
+    Args:
+        heatmaps: (*, h, w).
+
+    Returns:
+        maxvals (*,) and idx (*,) int64 ``row * w + column``.
+    """
+    h, w = heatmaps.shape[-2:]
+    rows = heatmaps.amax(-1)  # (*, h)
+    maxvals, r = rows.max(-1)
+    row = heatmaps.gather(-2, r[..., None, None].expand(*r.shape, 1, w)).squeeze(-2)  # (*, w)
+    return maxvals, r * w + row.argmax(-1)
 
 
 def argmax(heatmaps: Tensor) -> tuple[Tensor, Tensor]:
@@ -64,7 +86,7 @@ def argmax(heatmaps: Tensor) -> tuple[Tensor, Tensor]:
     """
     check_shape("heatmaps", heatmaps, (None, None, None))
     w = heatmaps.shape[-1]
-    maxvals, idx = heatmaps.flatten(-2).max(-1)
+    maxvals, idx = flat_argmax(heatmaps)
     coords = torch.stack([idx % w, torch.div(idx, w, rounding_mode="floor")], -1).to(heatmaps.dtype)
     return coords, maxvals
 

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from adafuse.errors import ShapeError
-from adafuse.geometry.camera import Cameras, check_shape
+from adafuse.geometry.camera import Cameras, broadcast_shapes, check_shape
 
 
 def _size2(size: Sequence[int] | int, name: str) -> tuple[int, int]:
@@ -75,7 +75,7 @@ def crop_affine(
     check_shape("center", center, (2,))
     check_shape("size", size, (2,))
     ow, oh = _size2(out_size, "out_size")
-    lead = torch.broadcast_shapes(center.shape[:-1], size.shape[:-1])
+    lead = broadcast_shapes(center.shape[:-1], size.shape[:-1])
     dtype = center.dtype if center.is_floating_point() else torch.get_default_dtype()
     center = center.to(dtype).expand(*lead, 2)
     size = size.to(dtype).expand(*lead, 2)

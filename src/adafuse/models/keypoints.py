@@ -41,9 +41,8 @@ def keypoints_to_heatmaps(
                          f"{tuple(points.shape)}, {tuple(confidence.shape)}, {tuple(affine.shape)}")
     hp = apply_affine(affine, points)  # (*, J, 2) heatmap pixels
     ok = torch.isfinite(hp).all(-1) & (confidence > 0)
-    hm, _ = encode(torch.where(ok.unsqueeze(-1), hp, torch.full_like(hp, float("nan"))), size, sigma)
     amp = torch.where(ok, confidence.clamp(0, 1), torch.zeros_like(confidence))
-    return amp[..., None, None] * hm
+    return encode(torch.where(ok.unsqueeze(-1), hp, torch.full_like(hp, float("nan"))), size, sigma, amp)[0]
 
 
 class KeypointHeatmaps(Backbone):

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -280,7 +281,12 @@ def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, wa
 
 def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, say: Callable,
                  bar: Any) -> None:
-    """Video / image mode, frame by frame: person boxes (detector, then the previous 3D pose) -> backbone -> engine."""
+    """Video / image mode, frame by frame: person boxes (detector, then the 3D pose) -> backbone -> engine.
+
+    Three stages overlap on two threads: the next frame is decoded while this one's backbone runs, and frame t's
+    engine call runs while frame t + 1's backbone runs, so frame t + 1's boxes come from the pose of frame t - 1
+    (or, when that frame has none, of frame t: the output never depends on the threads' timing).
+    """
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
@@ -289,42 +295,68 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
     full = torch.cat([torch.zeros_like(run.cams.size), run.cams.size], -1).float()
-    for t, i in enumerate(run.indices):
-        imgs = reader.read(i)
-        ok_views = [im is not None for im in imgs]
-        for v, im in enumerate(imgs):
-            if im is None:
-                warn(v, "no readable image", t)
-            elif [im.shape[1], im.shape[0]] != sizes[v]:
-                warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
-                        f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
-        bar.update(1)
-        if sum(ok_views) < 2:
-            say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
-            continue
-        batch = _stack_images(imgs)
-        box = None
-        redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
-        if not redetect:
-            box = persons.boxes_from_projection(run.cams, prev_pose)
-            redetect = int(torch.isfinite(box).all(-1).sum()) < 2
-        if redetect:
-            detector = detector or _load_detector()
-            box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
-        have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
-        for v in range(V):
-            if not bool(have[v]):
-                warn(v, "no person found", t)
-        if int(have.sum()) < 2:
-            say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
-            prev_pose = None
-            continue
-        box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
-        hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
-        hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
-        res.store(t, t + 1, engine(run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
-        pose = torch.from_numpy(res.points[t])
-        prev_pose = pose if int(np.isfinite(res.points[t]).all(-1).sum()) >= J // 2 else None
+    pending: tuple[int, Future] | None = None
+
+    def collect() -> torch.Tensor | None:
+        """Store the pending engine call's result; the pose for later boxes (None if too few joints)."""
+        nonlocal pending
+        if pending is None:
+            return prev_pose
+        t_done, fut = pending
+        pending = None
+        res.store(t_done, t_done + 1, fut.result())
+        ok = int(np.isfinite(res.points[t_done]).all(-1).sum()) >= J // 2
+        return torch.from_numpy(res.points[t_done]) if ok else None
+
+    with ThreadPoolExecutor(1) as reading, ThreadPoolExecutor(1) as engines:
+        ahead = reading.submit(_read_stacked, reader, run.indices[0]) if run.indices else None
+        for t in range(len(run.indices)):
+            imgs, batch = ahead.result()
+            if t + 1 < len(run.indices):
+                ahead = reading.submit(_read_stacked, reader, run.indices[t + 1])
+            ok_views = [im is not None for im in imgs]
+            for v, im in enumerate(imgs):
+                if im is None:
+                    warn(v, "no readable image", t)
+                elif [im.shape[1], im.shape[0]] != sizes[v]:
+                    warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
+                            f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
+            bar.update(1)
+            if sum(ok_views) < 2:
+                say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
+                prev_pose = collect()
+                continue
+            if prev_pose is None:  # no pose two frames back: wait for the last frame's rather than detect
+                prev_pose = collect()
+            box = None
+            redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
+            if not redetect:
+                box = persons.boxes_from_projection(run.cams, prev_pose)
+                redetect = int(torch.isfinite(box).all(-1).sum()) < 2
+            if redetect:
+                detector = detector or _load_detector()
+                box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
+            have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
+            for v in range(V):
+                if not bool(have[v]):
+                    warn(v, "no person found", t)
+            if int(have.sum()) < 2:
+                say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
+                collect()
+                prev_pose = None
+                continue
+            box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
+            hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
+            hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
+            prev_pose = collect()  # frame t - 1's engine call ran beside this backbone call
+            pending = (t, engines.submit(engine, run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
+        collect()
+
+
+def _read_stacked(reader: Any, index: int) -> tuple[list[np.ndarray | None], np.ndarray | None]:
+    """One frame of every camera and their (1, V, H, W, 3) stack (None when no image could be read)."""
+    imgs = reader.read(index)
+    return imgs, (_stack_images(imgs) if any(im is not None for im in imgs) else None)
 
 
 def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:

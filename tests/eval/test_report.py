@@ -63,3 +63,11 @@ def test_write_report_files(tmp_path):
         assert 0 <= m["pckh_all"] <= 1 and 0 <= m["pckh_occluded"] <= 1 and m["mpjpe_mm"] > 0
     assert "goals" in data
     assert "![Camera sweep](camera_sweep.png)" in paths["report"].read_text()
+
+
+def test_markdown_names_the_view_weight_rule_of_its_tables():
+    for rule, words in (("usable", "the paper's rule"), ("confidence", "fused heatmap maximum")):
+        r = _results()
+        r["settings"]["view_weights"] = rule
+        line = next(x for x in markdown(r).splitlines() if x.startswith("View weights of the DLTs"))
+        assert f"`{rule}`" in line and words in line

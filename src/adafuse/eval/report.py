@@ -20,6 +20,15 @@ GOAL_PCKH_OCCLUDED = 0.90
 SWEEP_TOLERANCE_MM = 0.5  # "does not grow as cameras are added", allowing this much noise per step
 
 
+
+def _weight_rule(rule: str | None) -> str:
+    """The report's line naming the view-weight rule of its DLTs (``EngineConfig.view_weights``)."""
+    text = {"usable": "`usable`, the paper's rule: weight 1 for a view whose fused heatmap maximum is above the "
+                      "threshold, else 0",
+            "confidence": "`confidence`: each view weighted by its fused heatmap maximum"}
+    return (f"View weights of the DLTs (adafuse.engine, `view_weights`): {text.get(rule, f'`{rule}`')} (NoFuse + "
+            "weighted DLT always uses `confidence`; AdaFuse's learned weights act in the fusion, before the DLT).")
+
 def _fmt(x: Any, nd: int = 1, pct: bool = False) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
@@ -71,7 +80,7 @@ def markdown(results: dict, plots: dict[str, str] | None = None) -> str:
     L += [f"Data `{_shown(s.get('data'))}` split `{s.get('split')}`, {s.get('frames')} frames, {s.get('views')} views, "
           f"{s.get('joints')} joints; backbone `{_shown(s.get('backbone'))}`; RANSAC threshold {s.get('ransac_threshold_px')} px; "
           f"PCKh@{s.get('pckh_t')} with head length {100 * (s.get('pckh_head_fraction') or 0):.1f}% of the box width.", "",
-          f"MPJPE: {s.get('mpjpe')}.", ""]
+          f"MPJPE: {s.get('mpjpe')}.", "", _weight_rule(s.get("view_weights")), ""]
     m = results.get("methods", {})
     L += ["## Methods", "",
           "| method | MPJPE (mm) | MPJPE common joints (mm) | official masked-as-zero (mm) | valid joints | PCKh all | PCKh occluded |",

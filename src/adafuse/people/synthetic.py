@@ -102,13 +102,14 @@ def walking_people(T: int, P: int, rng: np.random.Generator, spread: float = 1.8
     last ``still`` of them standing still), with swinging limbs, turning round at the lane's ends.
 
     Lanes (``length`` metres long, inside [-spread, spread]^2) are drawn again until every two are at least
-    ``min_gap`` apart, so paths never intersect, for any T; people still pass in front of each other as seen from
-    the cameras.
+    ``min_gap`` apart (shorter after many failed draws), so paths never intersect, for any T; people still pass in
+    front of each other as seen from the cameras.
     """
-    for _ in range(5_000):
+    for attempt in range(5_000):
         centre = rng.uniform(-spread, spread, (P, 2))
         ang = rng.uniform(0, 2 * np.pi, P)
-        half = rng.uniform(*length, P) / 2
+        # long lanes do not always fit: after every 500 failed draws they are drawn 15 % shorter
+        half = rng.uniform(*length, P) / 2 * 0.85 ** (attempt // 500)
         if still:
             half[P - still:] = 0.0
         d = np.stack([np.cos(ang), np.sin(ang)], -1)

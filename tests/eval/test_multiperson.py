@@ -94,3 +94,26 @@ def test_a_tiny_run_finds_every_person(tmp_path):
     mp.write_section(report, md)  # replaced in place, not appended twice
     text = report.read_text()
     assert text.count(mp.MARK) == 2 and text.startswith("# x\n\nbefore") and "| 4 | scorefuse |" in text
+
+
+@pytest.mark.parametrize("argv", [["--views", "1"], ["--frames", "5"], ["--sequences", "0"]])
+def test_bad_settings_are_one_line(tmp_path, capsys, argv):
+    from adafuse.cli import main
+
+    rc = main(["evaluate-people", *argv, "--json", str(tmp_path / "r.json"), "--report", str(tmp_path / "r.md")])
+    err = capsys.readouterr().err
+    assert rc != 0 and "need --views >= 2" in err and "Traceback" not in err
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_the_command_writes_the_json_and_the_section(tmp_path):
+    import json
+
+    from adafuse.cli import main
+
+    rc = main(["evaluate-people", "--quick", "--views", "3", "--methods", "nofuse", "--quiet",
+               "--json", str(tmp_path / "r.json"), "--report", str(tmp_path / "r.md")])
+    assert rc == 0
+    res = json.loads((tmp_path / "r.json").read_text())
+    assert set(res["rigs"]) == {"3"} and res["rigs"]["3"]["nofuse"]["several"]["pcp"] > 0.8
+    assert "| 3 | nofuse |" in (tmp_path / "r.md").read_text()

@@ -341,15 +341,21 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--report", default="docs/multiperson.md",
                         help="markdown file whose evaluate-people section is written (default docs/multiperson.md)")
     parser.add_argument("--quick", action="store_true", help="a smoke run: 1 sequence of 12 frames per rig")
+    parser.add_argument("--quiet", action="store_true", help="no line per method")
 
 
 def main(args: argparse.Namespace) -> int:
     from adafuse.io.export import write_json
 
-    if min(args.views) < 2 or args.sequences < 1 or args.frames < 2:
-        raise AdafuseError("need --views >= 2, --sequences >= 1, --frames >= 2")
+    from adafuse.config.infer import PeopleConfig
+
+    need = PeopleConfig().min_frames  # --people auto keeps IDs present in at least this many frames
+    if min(args.views) < 2 or args.sequences < 1 or args.frames < need:
+        raise AdafuseError(f"need --views >= 2, --sequences >= 1, --frames >= {need} (people seen in fewer frames "
+                           f"are not kept by --people auto); got {args.views}, {args.sequences}, {args.frames}")
     n_seq, frames = (1, 12) if args.quick else (args.sequences, args.frames)
-    res = evaluate(args.views, n_seq, frames, args.seed, args.methods, args.weights)
+    res = evaluate(args.views, n_seq, frames, args.seed, args.methods, args.weights,
+                   log=(lambda m: None) if args.quiet else print)
     cmd = "adafuse evaluate-people" + (" --quick" if args.quick else "")
     res["command"] = cmd
     write_json(args.json, res)

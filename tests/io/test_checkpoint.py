@@ -1,6 +1,7 @@
 import os
 
 import pytest
+from hypothesis import given, settings, strategies as st
 import torch
 
 from adafuse.io.checkpoint import load, save_atomic
@@ -37,3 +38,17 @@ def test_weights_only_refuses_arbitrary_objects(tmp_path):
     torch.save({"x": Exception("not a tensor")}, tmp_path / "evil.pt")
     with pytest.raises(Exception):
         load(tmp_path / "evil.pt")
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.one_of(st.binary(max_size=200), st.text(max_size=60).map(str.encode),
+                 st.sampled_from([b"hi\n", b"PK\x03\x04", b"\x80\x02}q\x00.", b"\x80\x04\x95"])))
+def test_any_bytes_load_or_raise_one_adafuse_error(tmp_path_factory, data):
+    from adafuse.errors import AdafuseError
+
+    path = tmp_path_factory.mktemp("ck") / "w.pt"
+    path.write_bytes(data)
+    try:
+        load(path)
+    except AdafuseError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc)

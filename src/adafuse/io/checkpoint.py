@@ -7,8 +7,6 @@ target (``os.replace``), so a crash never leaves a half-written checkpoint: the 
 from __future__ import annotations
 
 import os
-import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +36,6 @@ def load(path: str | os.PathLike, map_location: str | torch.device = "cpu", weig
         raise FileNotFoundError(f"checkpoint not found: {path}")
     try:
         return torch.load(path, map_location=map_location, weights_only=weights_only)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, zipfile.BadZipFile, UnicodeDecodeError,
-            AttributeError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - unpickling arbitrary bytes fails in any way (KeyError for "hi\n")
         first = str(exc).strip().splitlines()[0][:120] if str(exc).strip() else type(exc).__name__
         raise AdafuseError(f"{path}: not a readable torch checkpoint ({first})") from None

@@ -195,3 +195,27 @@ def test_settings_the_dataset_cannot_meet_are_refused_before_training(cache, tmp
     with pytest.raises(ConfigError, match=match):
         TF.train_from_caches(cfg, cache, None, progress=False)
     assert not (tmp_path / "run").exists()
+
+
+def test_train_joints_restrict_the_loss_to_those_joints(cache):
+    import dataclasses
+
+    from adafuse.data.joints import OCCLUSION_PERSON
+
+    b = cache.batch([0, 1, 2, 3])
+    base = FusionTrainConfig(loss="robust")
+    wrists = dataclasses.replace(base, train_joints=("lwrist", "rwrist"))
+    fc = TF.fusion_config_for(base)
+    torch.manual_seed(0)
+    net = new_weight_net(fc)
+    keep = torch.tensor([n in wrists.train_joints for n in OCCLUSION_PERSON])
+    # move every other joint's heatmaps (their fused joints change): the wrists' loss must not, the full one must
+    moved = dataclasses.replace(b, heatmaps=torch.where(keep[None, None, :, None, None], b.heatmaps,
+                                                         b.heatmaps.roll(5, -1)))
+    with torch.no_grad():
+        assert TF.fusion_loss(wrists, moved, fc, net) == TF.fusion_loss(wrists, b, fc, net)
+        assert TF.fusion_loss(base, moved, fc, net) != TF.fusion_loss(base, b, fc, net)
+        every = dataclasses.replace(base, train_joints=OCCLUSION_PERSON)
+        assert TF.fusion_loss(every, b, fc, net) == TF.fusion_loss(base, b, fc, net)
+    with pytest.raises(ConfigError, match="train_joints"):
+        FusionTrainConfig(train_joints=("left_wrist",))

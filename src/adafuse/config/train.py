@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from adafuse.config.base import Checked, check_order, limit
 from adafuse.config.engine import VIEW_WEIGHTS
 from adafuse.config.fusion import FusionConfig
+from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import ConfigError
 
 
@@ -68,6 +69,9 @@ class FusionTrainConfig(Checked):
     loss: str = limit("mse", choices=('mse', 'robust'))  # "mse" (paper) or "robust" (official code)
     target_sigma: float = limit(2.0, gt=0)  # Gaussian target sigma, heatmap cells (mse loss)
     min_visible_views: int = limit(3, ge=1)
+    # joints whose loss trains the net (empty: all). The net is shared over joints, so one trained on some joints
+    # applies to the others: docs/any-skeleton.md measures it on joints it never saw
+    train_joints: tuple[str, ...] = limit((), choices=OCCLUSION_PERSON)
     # 0: every training batch has all the rig's views; k >= 2: each batch a random subset of k..V of them (seeded),
     # so that the weights are learned for other camera counts too
     min_views: int = limit(0, ge=0)

@@ -44,6 +44,7 @@ from tqdm import tqdm
 
 from adafuse.config import config_to_dict, load_config
 from adafuse.config.train import EvalConfig, FusionTrainConfig, check_views
+from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ConfigError
 from adafuse.models.cache import (
     GT_NOISY, PRETRAINED, CachedBatch, FrameCache, backbone_predictor, cache_folder, cached_split,
@@ -127,6 +128,8 @@ def fusion_loss(cfg: FusionTrainConfig, batch: CachedBatch, fusion_config: Any, 
     """The configured loss of AdaFuse on one cached batch (differentiable in the weight net)."""
     out = fuse("adafuse", batch.heatmaps, batch.heatmap_cameras, fusion_config, net)
     mask = loss_mask(batch, cfg.min_visible_views)
+    if cfg.train_joints:  # the other joints still pass through the net, but teach it nothing
+        mask = mask & torch.tensor([n in cfg.train_joints for n in OCCLUSION_PERSON], device=mask.device)
     tgt = target_points(batch)
     if cfg.loss == "robust":
         return robust_loss(out.joints, tgt, mask)

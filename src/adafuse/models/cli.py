@@ -1,5 +1,7 @@
 """``adafuse models fetch [NAME]``, ``adafuse models list``: the pretrained model cache (see ``adafuse.models.store``);
-``adafuse models evaluate --backbone B --data ROOT``: 2D PCKh of a backbone (see ``adafuse.models.evaluate``)."""
+``adafuse models evaluate --backbone B --data ROOT``: 2D PCKh of a backbone (see ``adafuse.models.evaluate``);
+``adafuse models import FILE --kind K --out OUT.pt``: a released PoseResNet checkpoint into ours
+(see ``adafuse.models.convert``)."""
 
 from __future__ import annotations
 
@@ -30,6 +32,20 @@ def register(parser: argparse.ArgumentParser) -> None:
                     help="SimpleBaseline: test-time flip (average with the mirrored crops' heatmaps)")
     ev.add_argument("--out", help="also write the JSON result to this file")
     ev.add_argument("--json", action="store_true", help="print one JSON object")
+    im = sub.add_parser("import", help="convert a released PoseResNet checkpoint (official AdaFuse, Microsoft "
+                        "SimpleBaseline, mmpose) into an adafuse backbone checkpoint")
+    im.add_argument("file", help="the released checkpoint (.pth / .pth.tar / .pt), read without running code")
+    im.add_argument("--kind", required=True, choices=["adafuse-official", "simplebaseline"],
+                    help="adafuse-official: 20-channel union head (or a dataset's joints); simplebaseline: COCO-17 / "
+                         "MPII-16 head")
+    im.add_argument("--out", required=True, help="the checkpoint to write (.pt)")
+    im.add_argument("--joints", help="dataset (official: occlusion-person [default], h36m, totalcapture, panoptic; "
+                                     "simplebaseline: coco, mpii) or comma-separated joint names of the head")
+    im.add_argument("--input-size", help="crop WIDTHxHEIGHT (default: from a file name like ..._256x192 (HxW), "
+                                         "else the dataset's: h36m 384x384, occlusion-person 256x256, coco 192x256)")
+    im.add_argument("--rgb", action="store_true",
+                    help="the model was trained on RGB images (mmpose); default BGR, as the official loaders")
+    im.add_argument("--json", action="store_true", help="print one JSON object")
     rp = sub.add_parser("report", help="markdown tables from `models evaluate --out` JSON files")
     rp.add_argument("results", nargs="+", help="LABEL=FILE.json (or FILE.json: label = its backbone)")
 
@@ -42,6 +58,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     if args.action == "evaluate":
         return _evaluate(args)
+    if args.action == "import":
+        return _import(args)
     if args.action == "report":
         from adafuse.models.evaluate import markdown_report
 
@@ -95,4 +113,39 @@ def _evaluate(args: argparse.Namespace) -> int:
         tmp.write_text(json.dumps(result, indent=1))
         os.replace(tmp, out)
     print(text)
+    return 0
+
+
+def _import(args: argparse.Namespace) -> int:
+    from adafuse.errors import AdafuseError
+    from adafuse.models.convert import WEIGHT_NET_NOT_CONVERTIBLE, import_checkpoint
+
+    size = None
+    if args.input_size:
+        try:
+            size = tuple(int(v) for v in args.input_size.lower().split("x"))
+        except ValueError:
+            size = ()
+        if len(size) != 2 or min(size) <= 0:
+            raise AdafuseError(f"--input-size must be WIDTHxHEIGHT, e.g. 256x256, got {args.input_size!r}")
+    info = import_checkpoint(args.file, args.out, args.kind, args.joints, bgr=not args.rgb, input_size=size)
+    skipped = info["source"]["skipped_keys"]
+    result = {"out": args.out, "config": info["config"], "joint_names": info["joint_names"],
+              "dataset": info["source"]["dataset"], "bgr": info["source"]["bgr"], "skipped_keys": len(skipped),
+              "weight_net_converted": False if any(k.startswith("view_weight_net.") for k in skipped) else None}
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    m = info["config"]["model"]
+    print(f"{args.out}: ResNet-{m['depth']} (width {m['width']}), {m['num_deconv']} x {m['deconv_channels']} "
+          f"deconvolutions, {len(info['joint_names'])} joints ({info['source']['dataset']}), input "
+          f"{info['config']['input_size'][0]}x{info['config']['input_size'][1]}, heatmaps "
+          f"{info['config']['heatmap_size'][0]}x{info['config']['heatmap_size'][1]}, "
+          f"{'BGR' if info['source']['bgr'] else 'RGB'}-trained")
+    if result["weight_net_converted"] is False:
+        print(f"the official weight network ({sum(k.startswith('view_weight_net.') for k in skipped)} tensors) was "
+              "not converted: its layers have no counterpart in ours:")
+        for layer, why in WEIGHT_NET_NOT_CONVERTIBLE.items():
+            print(f"  {layer}: {why}")
+    print(f"use it: adafuse infer --backbone {args.out} ...")
     return 0

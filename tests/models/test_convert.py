@@ -14,7 +14,7 @@ from adafuse.models.convert import (
     convert_state, import_checkpoint, input_size_from_name, load_network, read_state_dict,
 )
 from adafuse.models.crops import crop_boxes
-from adafuse.train.checkpoint import load
+from adafuse.io.checkpoint import load
 
 BLOCKS = {18: ("basic", (2, 2, 2, 2)), 50: ("bottleneck", (3, 4, 6, 3))}
 IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
@@ -211,7 +211,7 @@ def test_imported_backbone_uses_the_released_heatmap_convention(tmp_path):
     path = tmp_path / "pose_resnet_18_96x64.pth.tar"
     torch.save({"state_dict": {f"module.{k}": v for k, v in official_state(joints=17).items()}}, path)
     info = import_checkpoint(path, tmp_path / "coco.pt", "simplebaseline")
-    assert info["config"]["input_size"] == [64, 96] and info["joint_names"][0] == "nose"
+    assert info["config"]["input_size"] == [64, 96] and info["joint_names"][0] == "Nose"
     bb = ImportedSimpleBaseline.from_file(tmp_path / "coco.pt")
     images = torch.randint(0, 255, (1, 2, 90, 120, 3), dtype=torch.uint8)
     boxes = torch.tensor([[[20.0, 10.0, 60.0, 80.0], [30.0, 5.0, 90.0, 85.0]]])

@@ -19,7 +19,7 @@ torch.set_num_threads(1)
 def test_joint_plans():
     coco = joint_plan(SKELETONS["COCO_17"], OCCLUSION_PERSON)
     assert coco["root"] == ("lhip", "rhip") and coco["neck"] == ("lshoulder", "rshoulder")
-    assert coco["belly"] == ("root", "neck") and coco["lknee"] == SKELETONS["COCO_17"].index("lknee")
+    assert coco["belly"] == ("root", "neck") and coco["lknee"] == SKELETONS["COCO_17"].index("LKnee")
     halpe = joint_plan(SKELETONS["HALPE_26"], OCCLUSION_PERSON)
     assert isinstance(halpe["root"], int) and isinstance(halpe["neck"], int)  # its own Hip and Neck channels
     h36m = joint_plan(SKELETONS["H36M_17"], OCCLUSION_PERSON)
@@ -28,6 +28,9 @@ def test_joint_plans():
     assert plan == {"neck": 0, "root": ("lhip", "rhip"), "lhip": 1, "rhip": 2}
     with pytest.raises(ShapeError, match="lwrist"):
         joint_plan(("lhip", "rhip"), ("root", "lwrist"))
+    # wanted joints in Pose2Sim's naming are found in our naming and back
+    assert joint_plan(("lhip", "rhip", "neck"), ("LHip", "Neck")) == {"lhip": 0, "neck": 2}
+    assert joint_plan(SKELETONS["HALPE_26"], ("root",))["root"] == SKELETONS["HALPE_26"].index("Hip")
 
 
 @settings(max_examples=25, deadline=None)
@@ -41,7 +44,7 @@ def test_map_heatmaps_keeps_exact_channels_and_derives_midpoints(joints):
     out = map_heatmaps(hm, names, OCCLUSION_PERSON)
     assert out.shape == (1, len(OCCLUSION_PERSON), 64, 48)
     got, peaks = decode(out, "taylor")
-    idx = {n: i for i, n in enumerate(names)}
+    idx = {n.lower(): i for i, n in enumerate(names)}  # Pose2Sim's names, ours lower-cased
     want = {n: pos[idx[n]] for n in OCCLUSION_PERSON if n in idx}
     want["root"] = (pos[idx["lhip"]] + pos[idx["rhip"]]) / 2
     want["neck"] = (pos[idx["lshoulder"]] + pos[idx["rshoulder"]]) / 2
@@ -87,7 +90,7 @@ def test_imported_checkpoint_is_mapped_onto_our_joints(tmp_path):
     out, raw = bb(images, boxes), bb.inner(images, boxes)
     assert out.heatmaps.shape == (1, 2, len(OCCLUSION_PERSON), *raw.heatmaps.shape[-2:])
     torch.testing.assert_close(out.affine, raw.affine)
-    k = SKELETONS["COCO_17"].index("lwrist")
+    k = SKELETONS["COCO_17"].index("LWrist")
     torch.testing.assert_close(out.heatmaps[:, :, OCCLUSION_PERSON.index("lwrist")], raw.heatmaps[:, :, k])
     native = load_backbone(tmp_path / "coco.pt", joint_names=None)  # the model's own skeleton
     assert isinstance(native, ImportedSimpleBaseline) and native.joint_names == SKELETONS["COCO_17"]

@@ -43,6 +43,7 @@ from torch import Tensor
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ConfigError
+from adafuse.io.keypoints import COCO_17_NAMES
 from adafuse.models.base import HeatmapOutput
 from adafuse.models.simplebaseline import MEAN, RESNETS, STD, Bottleneck, SimpleBaseline, build_network
 from adafuse.models.crops import input_to_heatmap
@@ -71,11 +72,8 @@ OFFICIAL_DATASETS: dict[str, tuple[tuple[int, ...], tuple[str, ...]]] = {
 }
 # input size (width, height) of the official configs (reference notes: H36M 384, Occlusion-Person 256).
 OFFICIAL_INPUT_SIZE = {"h36m": (384, 384), "occlusion-person": (256, 256)}
-# Microsoft SimpleBaseline heads: COCO-17 and MPII-16 keypoint orders, in our naming.
-COCO_JOINTS: tuple[str, ...] = (
-    "nose", "leye", "reye", "lear", "rear", "lshoulder", "rshoulder", "lelbow", "relbow", "lwrist", "rwrist",
-    "lhip", "rhip", "lknee", "rknee", "lankle", "rankle",
-)
+# Microsoft SimpleBaseline heads: COCO-17 (named as Pose2Sim names it, adafuse.io.keypoints) and MPII-16 (our naming).
+COCO_JOINTS: tuple[str, ...] = COCO_17_NAMES
 MPII_JOINTS: tuple[str, ...] = (
     "rankle", "rknee", "rhip", "lhip", "lknee", "lankle", "root", "thorax", "upperneck", "headtop", "rwrist",
     "relbow", "rshoulder", "lshoulder", "lelbow", "lwrist",
@@ -304,7 +302,7 @@ def import_checkpoint(path: str | Path, out: str | Path, kind: str, joints: str 
                       input_size: Sequence[int] | None = None) -> dict[str, Any]:
     """``read_state_dict`` + ``convert_state`` + a strict load into our network (every tensor must land), then
     an atomic write of ``out``. Returns the checkpoint written (without the weights)."""
-    from adafuse.train.checkpoint import save_atomic
+    from adafuse.io.checkpoint import save_atomic
 
     state = read_state_dict(path)
     ckpt = convert_state(state, kind, joints, bgr, input_size or input_size_from_name(path))
@@ -349,7 +347,7 @@ class ImportedSimpleBaseline(SimpleBaseline):
 
     @classmethod
     def from_file(cls, path: str | Path, **kwargs) -> "ImportedSimpleBaseline":
-        from adafuse.train.checkpoint import load
+        from adafuse.io.checkpoint import load
 
         ckpt = load(path)
         if not isinstance(ckpt, dict) or ckpt.get("kind") != CHECKPOINT_KIND:

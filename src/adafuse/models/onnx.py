@@ -21,8 +21,8 @@ feeds OpenCV's BGR frames unconverted, ``channels="bgr"`` reproduces that). A mo
 
 The skeleton comes from ``skeleton`` or the keypoint count: 17 -> COCO-17 (H36M-17 when the file name says
 ``h36m``), 26 -> HALPE-26, 133 -> COCO-WholeBody, of which the body part (the 17 COCO keypoints and 6 foot
-keypoints) is kept. ``joint_names`` are in our naming; ``adafuse.models.registry`` maps them onto the joints the
-pipeline uses.
+keypoints) is kept. ``joint_names`` are named as ``adafuse.io.keypoints`` names that skeleton's keypoints (H36M-17:
+our joint names); ``adafuse.models.registry`` maps them onto the joints the pipeline uses.
 
 Model files are never downloaded: pass an ``.onnx`` file, a folder or ``.zip`` holding an mmdeploy
 ``end2end.onnx``, or a file name (with or without ``.onnx``) in rtmlib's cache (``$TORCH_HOME/hub/checkpoints`` or
@@ -45,21 +45,21 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from adafuse.errors import AdafuseError, MissingDependencyError, ShapeError
+from adafuse.io.keypoints import SKELETONS as KEYPOINT_SKELETONS
 from adafuse.models.base import Backbone, HeatmapOutput
-from adafuse.models.convert import COCO_JOINTS
 from adafuse.models.crops import crop_boxes, input_to_heatmap
 
-FOOT_JOINTS = ("lbigtoe", "lsmalltoe", "lheel", "rbigtoe", "rsmalltoe", "rheel")  # COCO-WholeBody 17..22
+# COCO-WholeBody's feet (keypoints 17..22), named as Pose2Sim names them
+FOOT_JOINTS = ("LBigToe", "LSmallToe", "LHeel", "RBigToe", "RSmallToe", "RHeel")
 SKELETONS: dict[str, tuple[str, ...]] = {
-    "COCO_17": COCO_JOINTS,
-    # HALPE-26 (AlphaPose, rtmlib's body7-halpe26 models): Head, Neck, Hip (mid-hip) after COCO
-    "HALPE_26": COCO_JOINTS + ("head", "neck", "root", "lbigtoe", "rbigtoe", "lsmalltoe", "rsmalltoe", "lheel",
-                               "rheel"),
-    # Human3.6M's 17 (mmpose h36m order); its thorax is our neck, its spine our belly
+    # COCO-17 and HALPE-26 (AlphaPose, rtmlib's body7-halpe26 models) as adafuse.io.keypoints names them
+    "COCO_17": KEYPOINT_SKELETONS["COCO_17"],
+    "HALPE_26": KEYPOINT_SKELETONS["HALPE_26"],
+    # Human3.6M's 17 (mmpose h36m order) in our naming: its thorax is our neck, its spine our belly
     "H36M_17": ("root", "rhip", "rknee", "rankle", "lhip", "lknee", "lankle", "belly", "neck", "nose", "head",
                 "lshoulder", "lelbow", "lwrist", "rshoulder", "relbow", "rwrist"),
     # COCO-WholeBody's 133: only the body part (17 body + 6 feet) is kept
-    "WHOLEBODY_133": COCO_JOINTS + FOOT_JOINTS,
+    "WHOLEBODY_133": KEYPOINT_SKELETONS["COCO_17"] + FOOT_JOINTS,
 }
 SKELETON_SIZES = {"COCO_17": 17, "HALPE_26": 26, "H36M_17": 17, "WHOLEBODY_133": 133}
 IMAGENET_MEAN_255 = (123.675, 116.28, 103.53)

@@ -36,17 +36,23 @@ from adafuse.models.codec import decode, encode
 NAMES = ("blazepose", "blazepose-lite", "blazepose-full", "blazepose-heavy", "simplebaseline")
 DEFAULT = "blazepose"
 ONNX_SUFFIXES = (".onnx", ".zip")
-# joint -> alternative channel names that are the same joint
-ALIASES: dict[str, tuple[str, ...]] = {"neck": ("thorax",)}
+# joint -> alternative channel names that are the same joint (names compared lower-cased, so Pose2Sim's
+# "LShoulder" is our "lshoulder"); HALPE's "Hip" and BODY_25's "MidHip" are the mid-hip root
+ALIASES: dict[str, tuple[str, ...]] = {"neck": ("thorax",), "root": ("hip", "midhip"), "belly": ("spine",)}
 # joint -> the two joints whose mid-point it is, when the skeleton lacks it (in dependency order)
 DERIVED: dict[str, tuple[str, str]] = {"root": ("lhip", "rhip"), "neck": ("lshoulder", "rshoulder"),
                                        "belly": ("root", "neck")}
 
 
+def _key(name: str) -> str:
+    return name.lower()
+
+
 def joint_plan(names: Sequence[str], joint_names: Sequence[str]) -> dict[str, Any]:
-    """How to make each of ``joint_names`` from channels named ``names``: ``{joint: index}`` or
-    ``{joint: (a, b)}`` (mid-point of two joints). Raises ``ShapeError`` naming a joint that cannot be made."""
-    index = {n: i for i, n in enumerate(names)}
+    """How to make each of ``joint_names`` from channels named ``names`` (names compared lower-cased):
+    ``{joint: index}`` or ``{joint: (a, b)}`` (mid-point of two joints), keyed by lower-cased names, parents of
+    mid-points included. Raises ``ShapeError`` naming a joint that cannot be made."""
+    index = {_key(n): i for i, n in enumerate(names)}
     plan: dict[str, Any] = {}
 
     def make(joint: str) -> bool:
@@ -61,7 +67,7 @@ def joint_plan(names: Sequence[str], joint_names: Sequence[str]) -> dict[str, An
             return True
         return False
 
-    missing = [j for j in joint_names if not make(j)]
+    missing = [j for j in joint_names if not make(_key(j))]
     if missing:
         raise ShapeError(f"joints {missing} cannot be made from the backbone's keypoints {tuple(names)}")
     return plan
@@ -73,7 +79,7 @@ def map_heatmaps(heatmaps: Tensor, names: Sequence[str], joint_names: Sequence[s
 
     Args:
         heatmaps: (*, K, h, w) heatmaps of channels ``names``.
-        names: (K,) channel names (our naming: ``lhip``, ``neck``, ...).
+        names: (K,) channel names (ours, ``lhip``, or Pose2Sim's, ``LHip``).
         joint_names: (J,) wanted joints.
         derived_sigma: Gaussian sigma (cells) of derived joints.
 
@@ -98,7 +104,7 @@ def map_heatmaps(heatmaps: Tensor, names: Sequence[str], joint_names: Sequence[s
         g, _ = encode(torch.stack([pos[j] for j in derived], -2), (w, h), derived_sigma)  # (*, D, h, w)
         for k, j in enumerate(derived):
             out[j] = g[..., k, :, :].to(heatmaps.dtype) * peak[j][..., None, None].to(heatmaps.dtype)
-    return torch.stack([out[j] for j in joint_names], -3)
+    return torch.stack([out[_key(j)] for j in joint_names], -3)
 
 
 class JointMapped(Backbone):
@@ -170,7 +176,7 @@ def load_backbone(name_or_file: str | Path = DEFAULT, joint_names: Sequence[str]
 def _checkpoint_backbone(path: Path, **options: Any) -> Backbone:
     from adafuse.models.convert import CHECKPOINT_KIND, ImportedSimpleBaseline
     from adafuse.models.simplebaseline import SimpleBaseline
-    from adafuse.train.checkpoint import load
+    from adafuse.io.checkpoint import load
 
     if not path.is_file():
         raise AdafuseError(f"backbone checkpoint not found: {path}")

@@ -7,6 +7,7 @@ import torch
 
 
 from adafuse.config.infer import InferConfig  # noqa: E402
+from adafuse.data.joints import OCCLUSION_PERSON  # noqa: E402
 from adafuse.infer import pipeline, sources  # noqa: E402
 from adafuse.models.detector import Detections  # noqa: E402
 from adafuse.io.keypoints import mapping_matrix  # noqa: E402
@@ -53,6 +54,8 @@ class FakeDetector:
 class FakeBackbone(Backbone):
     """Renders the true 2D joints as heatmaps in the crop of the box it is given."""
 
+    joint_names = OCCLUSION_PERSON
+
     def __init__(self, uv):
         self.uv, self.boxes = uv, []
 
@@ -73,7 +76,7 @@ def test_image_mode_tracks_the_person_from_the_previous_pose(tmp_path, monkeypat
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     det, bb = FakeDetector(uv), FakeBackbone(uv)
     monkeypatch.setattr(pipeline, "_load_detector", lambda: det)
-    monkeypatch.setattr(pipeline, "_load_backbone", lambda: bb)
+    monkeypatch.setattr(pipeline, "_load_backbone", lambda cfg: bb)
     res = pipeline.run_inference(
         pipeline.InferenceInputs(calib, tmp_path / "out", images=tmp_path / "images"),
         InferConfig(method="scorefuse", fps=25.0, overlays=1), progress=False, log=lambda m: None)

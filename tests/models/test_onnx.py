@@ -299,3 +299,32 @@ def test_unusable_models_are_one_line_errors(ort, tmp_path):
         ONNXBackbone(export_onnx(RedHeatmaps(21, "msra"), tmp_path / "k21.onnx", (64, 64), ["heatmaps"]))
     assert ONNXBackbone(export_onnx(RedHeatmaps(17, "msra"), tmp_path / "k17h36m.onnx", (64, 64), ["heatmaps"],
                                     {"skeleton": "H36M_17"})).skeleton == "H36M_17"
+
+
+def test_exported_simplebaseline_matches_torch(ort, tmp_path):
+    # our own and an imported (released heatmap convention, COCO names) SimpleBaseline: the ONNX backbone gives the
+    # torch backbone's heatmaps, affines and joint names
+    from adafuse.data.joints import OCCLUSION_PERSON
+    from adafuse.models.convert import import_checkpoint
+    from adafuse.models.onnx import ONNXBackbone, export_backbone
+    from adafuse.models.registry import load_backbone
+    from adafuse.models.simplebaseline import PoseResNet, SimpleBaseline
+
+    from .test_convert import official_state
+
+    torch.manual_seed(0)
+    ours = SimpleBaseline(PoseResNet(18, len(OCCLUSION_PERSON), 8, 16), (64, 96), padding=1.3)
+    src = tmp_path / "pose_resnet_18_96x64.pth.tar"
+    torch.save({"state_dict": official_state(joints=17)}, src)
+    import_checkpoint(src, tmp_path / "coco.pt", "simplebaseline")
+    imported = load_backbone(tmp_path / "coco.pt", joint_names=None)
+    imgs = torch.randint(0, 256, (2, 2, 120, 160, 3), dtype=torch.uint8)
+    boxes = torch.tensor([[40.0, 10.0, 100.0, 110.0], [50.0, 20.0, 110.0, 115.0]]).expand(2, 2, 4)
+    for bb, convention in ((ours, "adafuse"), (imported, "msra")):
+        onnx_bb = ONNXBackbone(export_backbone(bb, tmp_path / f"{convention}.onnx"))
+        assert (onnx_bb.joint_names, onnx_bb.heatmap, onnx_bb.padding) == (bb.joint_names, convention, bb.padding)
+        a, b = bb(imgs, boxes), onnx_bb(imgs, boxes)
+        torch.testing.assert_close(b.heatmaps, a.heatmaps, atol=1e-4, rtol=1e-3)
+        torch.testing.assert_close(b.affine, a.affine)
+    with pytest.raises(AdafuseError, match="only SimpleBaseline"):
+        export_backbone(onnx_bb, tmp_path / "x.onnx")

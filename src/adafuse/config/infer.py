@@ -55,6 +55,11 @@ class InferConfig:
     plot: write the 3D plot.
     frames: (first, last) frame numbers to process, inclusive; None: all.
     weights: path of the AdaFuse weight-net checkpoint; None: the shipped one.
+    backbone: the 2D backbone of video/image mode (``adafuse.models.registry.load_backbone``): ``blazepose``
+        (the offline default), ``blazepose-lite|full|heavy``, ``simplebaseline`` (the shipped one, trained on
+        synthetic renders), a checkpoint of ``adafuse models import`` / ``adafuse train backbone``, or an ONNX model
+        (``.onnx`` file, mmdeploy folder / zip, or a model name in rtmlib's cache). Its skeleton is the model's
+        (COCO-17, HALPE-26, H36M-17, COCO-WholeBody's body part, ...); ``joints = "occlusion_person"`` maps it.
     detector_every: in video/image mode, run the person detector on every N-th frame and whenever tracking from
         the previous 3D pose is lost (0: only when lost).
     device: torch device for the backbone and fusion.
@@ -80,6 +85,7 @@ class InferConfig:
     plot: bool = True
     frames: tuple[int, int] | None = None
     weights: str | None = None
+    backbone: str = "blazepose"
     detector_every: int = 0
     device: str = "cpu"
     seed: int = 0

@@ -8,6 +8,8 @@ Examples::
     adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --filter butterworth
     # videos with the pretrained backbone
     adafuse infer --calib calib.toml --videos cam01.mp4 cam02.mp4 cam03.mp4 cam04.mp4 --out out
+    # ... or with an RTMPose model from rtmlib, an ONNX export, an imported checkpoint (docs/backbones.md)
+    adafuse infer --calib calib.toml --videos cam0*.mp4 --out out --backbone rtmpose-m_256x192.onnx
 """
 
 from __future__ import annotations
@@ -52,6 +54,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlays", type=int, help="overlay images per camera (4; 0: none)")
     parser.add_argument("--overlay-video", dest="overlay_video", action="store_true", help="an overlay video per camera")
     parser.add_argument("--no-plot", dest="no_plot", action="store_true", help="skip the 3D plot")
+    parser.add_argument("--backbone", metavar="NAME|FILE",
+                        help="2D backbone for --videos / --images: blazepose (default), blazepose-lite|heavy, "
+                        "simplebaseline, a .pt of `adafuse models import`, or an ONNX model (.onnx, mmdeploy "
+                        "folder / .zip, a name in rtmlib's cache); see docs/backbones.md")
     parser.add_argument("--detector-every", dest="detector_every", type=int, help="re-detect persons every N frames")
     parser.add_argument("--device", help="torch device (cpu)")
     parser.add_argument("--seed", type=int, help="RANSAC seed")

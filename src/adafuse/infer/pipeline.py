@@ -8,15 +8,17 @@ each:
 2. persons (``adafuse.infer.persons``): one person per view and frame: the keypoints' detections (checked
    against the other views), or boxes from the person detector / the previous 3D pose for the image backbone;
 3. heatmaps: every input is a backbone (``Backbone.from_frames``): ``KeypointHeatmaps`` renders 2D detections
-   as Gaussians (peak = confidence), BlazePose runs on the images; one frame loop for all of them;
+   as Gaussians (peak = confidence), an image backbone (``InferConfig.backbone``: BlazePose by default, the
+   shipped SimpleBaseline, an imported checkpoint or an ONNX model, ``adafuse.models.registry``) runs on the
+   images; one frame loop for all of them;
 4. the reconstruction engine (``adafuse.engine.reconstruct``): fusion, 2D joints back to the image, view
    weights, triangulation: the same code ``adafuse evaluate`` measures;
 5. optional gap interpolation and temporal filter (``adafuse.infer.filter``); summary and outputs
    (``adafuse.infer.outputs``): ``joints3d.json``, ``joints3d.npz``, ``joints3d.trc`` (OpenSim, Y-up),
    ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``.
 
-Every keypoint of the input's skeleton is reconstructed (``InferConfig.joints = "input"``) and named as the
-skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
+Every keypoint of the input's skeleton (the keypoint files' or the image backbone's) is reconstructed
+(``InferConfig.joints = "input"``) and named as the skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
 that cannot be used (no person, no file, a reading error) is reported once in a message and the run goes on.
 """
 
@@ -162,6 +164,7 @@ class Run:
     joint_names: tuple[str, ...]
     seq: KeypointSequence | None
     reader: FrameReader | None
+    backbone: Backbone | None = None
 
 
 def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
@@ -179,6 +182,7 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     calib_names = list(cams_all.names) or [f"cam{v + 1:02d}" for v in range(len(cams_all))]
     reader = FrameReader(inputs.videos, inputs.images) if (inputs.videos or inputs.images is not None) else None
     seq = None
+    backbone: Backbone | None = None
     if inputs.keypoints:
         notes: list[str] = []
         seq = load_keypoint_sequence(inputs.keypoints, cfg.skeleton, notes)
@@ -189,6 +193,8 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
             + ", ".join(f"{n} -> {calib_names[i]}" for n, i in zip(seq.names, idx)))
         frames = seq.frames
         joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names(seq.skeleton)
+        if cfg.backbone != InferConfig.backbone:
+            say(f"backbone {cfg.backbone} is not used: the 2D keypoints given are the input")
     else:
         assert reader is not None
         idx, how = match_cameras(calib_names, reader.names)
@@ -197,7 +203,9 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
-        joint_names = OCCLUSION_PERSON
+        backbone = _load_backbone(cfg)  # before any frame: a bad model is a one-line error now
+        joint_names = backbone.joint_names
+        say(f"backbone {cfg.backbone}: {len(joint_names)} joints ({', '.join(joint_names)})")
     if reader is not None and seq is not None:
         ridx, _ = match_cameras(calib_names, reader.names)
         if ridx != idx:
@@ -215,7 +223,7 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     if not sel:
         raise AdafuseError(f"no frames to process (frame range {cfg.frames})")
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
-               reader)
+               reader, backbone)
 
 
 # ---- stages 2-4: persons, heatmaps, engine, for batches of frames ------------------------------------------------------
@@ -296,7 +304,8 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
-    backbone = _load_backbone()
+    backbone = run.backbone
+    assert backbone is not None
     detector = None
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
@@ -350,10 +359,12 @@ def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
     return batch
 
 
-def _load_backbone() -> Backbone:
-    from adafuse.models.pretrained import BlazePose  # the TFLite runtime is an optional dependency
+def _load_backbone(cfg: InferConfig) -> Backbone:
+    """``cfg.backbone`` with the model's own skeleton (``joints = "input"``) or mapped to ours."""
+    from adafuse.models.registry import load_backbone  # runtimes (TFLite, onnxruntime) are optional dependencies
 
-    return BlazePose()
+    joints = None if cfg.joints == "input" else OCCLUSION_PERSON
+    return load_backbone(cfg.backbone, joints, num_threads=max(torch.get_num_threads(), 1))
 
 
 def _load_detector():
@@ -450,7 +461,7 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
     changes: dict[str, Any] = {}
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
-                "joints"):
+                "joints", "backbone"):
         val = getattr(args, key, None)
         if val is not None:
             changes[key] = val

@@ -1,7 +1,8 @@
 """``adafuse models fetch [NAME]``, ``adafuse models list``: the pretrained model cache (see ``adafuse.models.store``);
 ``adafuse models evaluate --backbone B --data ROOT``: 2D PCKh of a backbone (see ``adafuse.models.evaluate``);
 ``adafuse models import FILE --kind K --out OUT.pt``: a released PoseResNet checkpoint into ours
-(see ``adafuse.models.convert``)."""
+(see ``adafuse.models.convert``); ``adafuse models export BACKBONE --out FILE.onnx``: a SimpleBaseline as an ONNX
+model (see ``adafuse.models.onnx``)."""
 
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     ev = sub.add_parser("evaluate", help="2D PCKh@0.5 (visible / occluded, per joint) of a backbone on a dataset")
     ev.add_argument("--backbone", required=True,
                     help="blazepose-full, blazepose-lite, blazepose-heavy, simplebaseline (the shipped checkpoint), "
-                         "or a SimpleBaseline checkpoint file (model.pt)")
+                         "a checkpoint (model.pt, `adafuse models import` output) or an ONNX model "
+                         "(adafuse.models.registry)")
     ev.add_argument("--data", required=True, help="dataset root (adafuse generate output or official annotations)")
     ev.add_argument("--split", default="val", help="dataset split (default val)")
     ev.add_argument("--frames", type=int, default=0, help="evaluate on N evenly spread frames (default all)")
@@ -46,6 +48,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     im.add_argument("--rgb", action="store_true",
                     help="the model was trained on RGB images (mmpose); default BGR, as the official loaders")
     im.add_argument("--json", action="store_true", help="print one JSON object")
+    ex = sub.add_parser("export", help="write a SimpleBaseline backbone (shipped, trained or imported) as an ONNX "
+                        "model that `--backbone FILE.onnx` runs through onnxruntime")
+    ex.add_argument("backbone", help="simplebaseline (the shipped checkpoint) or a checkpoint file (.pt)")
+    ex.add_argument("--out", required=True, help="the .onnx file to write")
     rp = sub.add_parser("report", help="markdown tables from `models evaluate --out` JSON files")
     rp.add_argument("results", nargs="+", help="LABEL=FILE.json (or FILE.json: label = its backbone)")
 
@@ -60,6 +66,13 @@ def main(args: argparse.Namespace) -> int:
         return _evaluate(args)
     if args.action == "import":
         return _import(args)
+    if args.action == "export":
+        from adafuse.models.onnx import export_backbone
+        from adafuse.models.registry import load_backbone
+
+        path = export_backbone(load_backbone(args.backbone, joint_names=None), args.out)
+        print(f"{path}: use it: adafuse infer --backbone {path} ...")
+        return 0
     if args.action == "report":
         from adafuse.models.evaluate import markdown_report
 
@@ -93,15 +106,10 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if args.threads > 0:
         torch.set_num_threads(args.threads)
-    if args.backbone.startswith("blazepose-"):
-        from adafuse.models.pretrained import BlazePose
+    from adafuse.models.registry import load_backbone
 
-        backbone = BlazePose(args.backbone.split("-", 1)[1], num_threads=args.threads or 2)
-    else:
-        from adafuse.models.simplebaseline import SimpleBaseline
-
-        backbone = (SimpleBaseline.shipped(flip_test=args.flip_test) if args.backbone == "simplebaseline"
-                    else SimpleBaseline.from_checkpoint(args.backbone, flip_test=args.flip_test))
+    options = {"flip_test": True} if args.flip_test else {}
+    backbone = load_backbone(args.backbone, num_threads=args.threads or 2, **options)
     result = {"backbone": args.backbone, "data": args.data, "split": args.split,
               "flip_test": bool(getattr(backbone, "flip_test", False)),
               **evaluate(backbone, MultiViewDataset(args.data, args.split), args.frames, args.batch, progress=not args.json)}

@@ -17,7 +17,8 @@ the file name, as rtmlib's files are named); the crop is the person box grown to
 padded by 1.25, as rtmlib and mmpose do. Pixels are scaled to 0..255, put in ``channels`` order and normalised
 by ``mean`` / ``std`` (default ImageNet's, in RGB: mmpose trains RTMPose with ``bgr_to_rgb=True``; rtmlib itself
 feeds OpenCV's BGR frames unconverted, ``channels="bgr"`` reproduces that). A model exported by
-``export_onnx`` carries its own settings in its metadata (``adafuse.*`` keys).
+``export_onnx`` carries its own settings in its metadata (``adafuse.*`` keys, including its ``joint_names``);
+``export_backbone`` writes one of a SimpleBaseline (the shipped one, or an imported / trained checkpoint).
 
 The skeleton comes from ``skeleton`` or the keypoint count: 17 -> COCO-17 (H36M-17 when the file name says
 ``h36m``), 26 -> HALPE-26, 133 -> COCO-WholeBody, of which the body part (the 17 COCO keypoints and 6 foot
@@ -204,14 +205,15 @@ class ONNXBackbone(Backbone):
         channels: ``"rgb"`` (default) or ``"bgr"``.
         heatmap: heatmap models' cell convention, ``"msra"`` (default), ``"udp"`` or ``"adafuse"``.
         simcc_stride: input pixels per heatmap cell for SimCC models (4).
-        padding: box padding of the crops (1.25).
+        padding: box padding of the crops (default 1.25, as rtmlib and mmpose).
         num_threads: onnxruntime intra-op threads.
         batch_size: crops per run when the model's batch dim is free (a fixed batch runs one crop at a time).
     """
 
     def __init__(self, model: str | Path, skeleton: str | None = None, mean: Sequence[float] | None = None,
                  std: Sequence[float] | None = None, channels: str | None = None, heatmap: str | None = None,
-                 simcc_stride: float = 4.0, padding: float = 1.25, num_threads: int = 1, batch_size: int = 8) -> None:
+                 simcc_stride: float = 4.0, padding: float | None = None, num_threads: int = 1,
+                 batch_size: int = 8) -> None:
         src, self.name = resolve_model(model)
         self.session = _session(src, num_threads)
         meta = self.session.get_modelmeta().custom_metadata_map or {}
@@ -256,8 +258,15 @@ class ONNXBackbone(Backbone):
         if not isinstance(K, int):
             raise ShapeError(f"{self.name}: the keypoint count of the outputs is symbolic ({K})")
         self.num_keypoints = int(K)
-        self.skeleton = skeleton_for(self.num_keypoints, setting(skeleton, "skeleton", None), self.name)
-        self.joint_names = SKELETONS[self.skeleton]
+        names = None if skeleton is not None else setting(None, "joint_names", None)
+        if names is not None:  # our own exports name their channels
+            if len(names) != self.num_keypoints:
+                raise ShapeError(f"{self.name}: {len(names)} joint names in its metadata for {self.num_keypoints} "
+                                 "keypoints")
+            self.skeleton, self.joint_names = str(setting(None, "skeleton", "custom")), tuple(names)
+        else:
+            self.skeleton = skeleton_for(self.num_keypoints, setting(skeleton, "skeleton", None), self.name)
+            self.joint_names = SKELETONS[self.skeleton]
         self.mean = np.asarray(setting(mean, "mean", IMAGENET_MEAN_255), np.float32).reshape(1, 3, 1, 1)
         self.std = np.asarray(setting(std, "std", IMAGENET_STD_255), np.float32).reshape(1, 3, 1, 1)
         self.channels = setting(channels, "channels", "rgb")
@@ -267,7 +276,7 @@ class ONNXBackbone(Backbone):
         if self.heatmap not in HEATMAP_CONVENTIONS:
             raise AdafuseError(f"heatmap convention must be one of {HEATMAP_CONVENTIONS}, got {self.heatmap!r}")
         self.simcc_stride = float(simcc_stride)
-        self.padding = float(padding)
+        self.padding = float(setting(padding, "padding", 1.25))
 
     def _run(self, x: np.ndarray) -> list[np.ndarray]:
         step = self.batch_size
@@ -305,7 +314,8 @@ class ONNXBackbone(Backbone):
 def export_onnx(module: torch.nn.Module, path: str | Path, input_size: Sequence[int], output_names: Sequence[str],
                 metadata: dict | None = None, dynamic_batch: bool = True, dynamic_size: bool = False) -> Path:
     """Export a torch pose network to ONNX (legacy TorchScript exporter: no onnxscript needed), with adafuse
-    settings (``skeleton``, ``mean``, ``std``, ``channels``, ``heatmap``) in its metadata.
+    settings (``skeleton``, ``joint_names``, ``mean``, ``std``, ``channels``, ``heatmap``, ``padding``) in its
+    metadata.
 
     Args:
         module: (N, 3, H, W) -> heatmaps (N, K, h, w) or SimCC (x, y).
@@ -339,3 +349,22 @@ def export_onnx(module: torch.nn.Module, path: str | Path, input_size: Sequence[
     onnx.save(proto, str(tmp))
     os.replace(tmp, path)  # atomic: a reader never sees a half-written model
     return path
+
+
+def export_backbone(backbone, path: str | Path) -> Path:
+    """Export a ``SimpleBaseline`` (shipped, trained or imported: ``load_backbone(..., joint_names=None)``) to an
+    ONNX file that ``ONNXBackbone`` runs as the torch backbone does: same crops, joints and heatmap affine.
+
+    Args:
+        backbone: ``adafuse.models.simplebaseline.SimpleBaseline`` (or ``ImportedSimpleBaseline``).
+        path: the ``.onnx`` file to write.
+    """
+    from adafuse.models.convert import ImportedSimpleBaseline
+    from adafuse.models.simplebaseline import SimpleBaseline
+
+    if not isinstance(backbone, SimpleBaseline):
+        raise AdafuseError(f"only SimpleBaseline backbones are exported, got {type(backbone).__name__}")
+    meta = {"joint_names": list(backbone.joint_names), "mean": [0.0, 0.0, 0.0], "std": [255.0, 255.0, 255.0],
+            "channels": "rgb", "padding": float(backbone.padding),
+            "heatmap": "msra" if isinstance(backbone, ImportedSimpleBaseline) else "adafuse"}
+    return export_onnx(backbone.net.eval(), path, backbone.input_size, ["heatmaps"], meta)

@@ -151,6 +151,8 @@ def load_backbone(name_or_file: str | Path = DEFAULT, joint_names: Sequence[str]
     """
     name = str(name_or_file)
     joint_names = None if joint_names is None else tuple(joint_names)
+    if options.get("flip_test") and not (name == "simplebaseline" or Path(name).suffix in (".pt", ".pth", ".tar")):
+        raise AdafuseError(f"the test-time flip is a SimpleBaseline option; backbone {name!r} has none")
     if name.startswith("blazepose"):
         if name not in NAMES:
             raise AdafuseError(f"unknown backbone {name!r}; known names: {', '.join(NAMES)}, or a .pt / .onnx file")

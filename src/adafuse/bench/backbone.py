@@ -6,6 +6,13 @@ network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBasel
 does not depend on them), without the test-time flip, and the shipped setting with it (an option: the crops and
 their mirror images in one batch, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached)
 through ai-edge-litert. The goal is the pretrained model at <= 30 ms per view on this 2-core CPU.
+
+ONNX backbones through onnxruntime (``adafuse.models.onnx``; skipped with a note without ``adafuse[onnx]``), random
+weights, exported here: the shipped SimpleBaseline setting (``onnx_simplebaseline_ms_per_view``, and its ratio to
+the torch figure of the same network), Microsoft's COCO SimpleBaseline ResNet-50 at 256 x 192 (the released
+``pose_resnet_50_256x192``), and RTMPose-t / -m at 256 x 192 with a HALPE-26 head (rtmlib's body7-halpe26
+models; ``adafuse.bench.standins.RTMPoseStandIn``, the published architecture and parameter count), whose SimCC
+outputs become 64 x 48 heatmaps.
 """
 
 from __future__ import annotations
@@ -64,10 +71,47 @@ def run(args: argparse.Namespace) -> dict:
         if variant == "full":
             crop = torch.rand(1, 3, 256, 256)
             out["pretrained_invoke_ms"] = _time(lambda: bb.raw_heatmaps(crop), repeats)
+    out.update(_onnx(images, boxes, repeats, quick, out.get("simplebaseline_ms_per_view")))
     out["pretrained_ms_per_view"] = out.get("pretrained_full_ms_per_view")
     if out["pretrained_ms_per_view"] is None:
         out["pretrained_note"] = f"blazepose-full not cached: run {store.fetch_command('blazepose-full')}"
     else:
         out["pretrained_meets_goal"] = out["pretrained_ms_per_view"] <= GOAL_MS
         out["ratio_pretrained_to_simplebaseline"] = out["pretrained_ms_per_view"] / out["simplebaseline_ms_per_view"]
+    return out
+
+
+def _onnx(images, boxes, repeats: int, quick: bool, torch_ms: float | None) -> dict:
+    import importlib.util
+    import tempfile
+    from pathlib import Path
+
+    if importlib.util.find_spec("onnxruntime") is None or importlib.util.find_spec("onnx") is None:
+        from adafuse.models.onnx import INSTALL_HINT
+
+        return {"onnx_note": f"onnxruntime / onnx not installed: {INSTALL_HINT}"}
+    from adafuse.bench.standins import RTMPoseStandIn
+    from adafuse.models.onnx import ONNXBackbone, export_onnx
+    from adafuse.models.simplebaseline import PoseResNet
+
+    V = images.shape[1]
+    threads = max(torch.get_num_threads(), 1)
+    out: dict = {}
+    models = {  # key -> (network, input size, output names, metadata)
+        "onnx_simplebaseline": (PoseResNet(18, 15, 32, 128), (128, 128), ["heatmaps"],
+                                {"heatmap": "adafuse", "mean": [0.0] * 3, "std": [255.0] * 3,
+                                 "joint_names": [f"j{i}" for i in range(15)]}),
+        "onnx_simplebaseline_r50_256x192": (PoseResNet(50, 17, 64, 256), (192, 256), ["heatmaps"], {}),
+        "onnx_rtmpose_t_256x192": (RTMPoseStandIn("t", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
+        "onnx_rtmpose_m_256x192": (RTMPoseStandIn("m", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        for key, (net, size, names, meta) in models.items():
+            if quick and key not in ("onnx_simplebaseline", "onnx_rtmpose_t_256x192"):
+                continue
+            path = export_onnx(net.eval(), Path(tmp) / f"{key}.onnx", size, names, meta)
+            bb = ONNXBackbone(path, num_threads=threads)
+            out[f"{key}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+    if torch_ms:
+        out["ratio_onnx_to_torch_simplebaseline"] = out["onnx_simplebaseline_ms_per_view"] / torch_ms
     return out

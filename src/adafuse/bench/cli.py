@@ -14,7 +14,7 @@ BENCHMARKS = {
     "triangulation": "DLT and RANSAC triangulation throughput and accuracy (vs aniposelib when importable)",
     "fusion": "fast epipolar line-max vs the reference definition; full fusion forward",
     "generate": "synthetic dataset generation speed and occluded fraction",
-    "backbone": "SimpleBaseline and pretrained BlazePose per-view inference time",
+    "backbone": "SimpleBaseline, pretrained BlazePose and ONNX (SimpleBaseline, RTMPose) per-view inference time",
 }
 
 

@@ -255,8 +255,9 @@ class ONNXBackbone(Backbone):
         else:
             raise ShapeError(f"{self.name}: outputs {[(o.name, o.shape) for o in outs]} are neither one heatmap "
                              "(N, K, h, w) nor SimCC x/y (N, K, L)")
-        if not isinstance(K, int):
-            raise ShapeError(f"{self.name}: the keypoint count of the outputs is symbolic ({K})")
+        if not isinstance(K, int):  # a symbolic keypoint count: one run on a blank crop tells it
+            probe = np.zeros((self.fixed_batch or 1, 3, self.input_size[1], self.input_size[0]), np.float32)
+            K = self.session.run(self._outputs[:1], {self._input: probe})[0].shape[1]
         self.num_keypoints = int(K)
         names = None if skeleton is not None else setting(None, "joint_names", None)
         if names is not None:  # our own exports name their channels

@@ -1,0 +1,35 @@
+"""The RTMPose stand-in has the published architecture's size and the RTMPose ONNX signature."""
+
+import pytest
+import torch
+
+from adafuse.bench.standins import RTMPoseStandIn
+
+torch.set_num_threads(1)
+# parameters (millions) of RTMPose-t / s / m / l at 256 x 192, COCO-17 (mmpose's RTMPose model zoo)
+PUBLISHED_PARAMS_M = {"t": 3.34, "s": 5.47, "m": 13.59, "l": 27.66}
+
+
+@pytest.mark.parametrize("size", sorted(PUBLISHED_PARAMS_M))
+def test_parameter_count_is_the_published_one(size):
+    net = RTMPoseStandIn(size, 17, (192, 256))
+    n = sum(p.numel() for p in net.parameters()) / 1e6
+    assert abs(n - PUBLISHED_PARAMS_M[size]) < 0.006, n
+
+
+def test_simcc_outputs():
+    x, y = RTMPoseStandIn("t", 26, (192, 256)).eval()(torch.zeros(2, 3, 256, 192))
+    assert x.shape == (2, 26, 384) and y.shape == (2, 26, 512)
+
+
+def test_exported_stand_in_runs_as_an_onnx_backbone(tmp_path):
+    pytest.importorskip("onnx")
+    pytest.importorskip("onnxruntime")
+    from adafuse.models.onnx import ONNXBackbone, export_onnx
+
+    path = export_onnx(RTMPoseStandIn("t", 26).eval(), tmp_path / "rtmpose-t_halpe26-256x192.onnx", (192, 256),
+                       ["simcc_x", "simcc_y"])
+    bb = ONNXBackbone(path)  # its keypoint count is symbolic in the graph: found by a probe run
+    assert (bb.kind, bb.num_keypoints, bb.skeleton, bb.input_size) == ("simcc", 26, "HALPE_26", (192, 256))
+    out = bb(torch.zeros(1, 2, 100, 80, 3, dtype=torch.uint8), torch.tensor([[[10.0, 10.0, 60.0, 90.0]] * 2]))
+    assert out.heatmaps.shape == (1, 2, 26, 64, 48) and torch.isfinite(out.heatmaps).all()

@@ -328,3 +328,36 @@ def test_exported_simplebaseline_matches_torch(ort, tmp_path):
         torch.testing.assert_close(b.affine, a.affine)
     with pytest.raises(AdafuseError, match="only SimpleBaseline"):
         export_backbone(onnx_bb, tmp_path / "x.onnx")
+
+
+def test_models_import_onnx_tags_a_copy_and_models_export(ort, tmp_path, capsys):
+    import json
+
+    from adafuse.cli import main as cli_main
+    from adafuse.models.onnx import ONNXBackbone, export_onnx
+
+    vit = export_onnx(RedHeatmaps(17, "udp"), tmp_path / "td-hm_ViTPose-base_coco-256x192.onnx", (192, 256),
+                      ["heatmaps"])
+    assert ONNXBackbone(vit).heatmap == "udp"  # ViTPose decodes as UDP (rtmlib does so too)
+    plain = export_onnx(RedHeatmaps(17, "udp"), tmp_path / "model.onnx", (192, 256), ["heatmaps"])
+    assert (ONNXBackbone(plain).heatmap, ONNXBackbone(plain).skeleton) == ("msra", "COCO_17")
+    out = tmp_path / "tagged" / "model-h36m-udp.onnx"
+    assert cli_main(["models", "import", str(plain), "--kind", "onnx", "--out", str(out), "--skeleton", "H36M_17",
+                     "--heatmap", "udp", "--channels", "bgr", "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert (info["skeleton"], info["heatmap"], info["channels"], info["input_size"]) == ("H36M_17", "udp", "bgr",
+                                                                                     [192, 256])
+    bb = ONNXBackbone(out)
+    assert (bb.skeleton, bb.heatmap, bb.channels) == ("H36M_17", "udp", "bgr")
+    # a setting that does not fit the model is refused and nothing is written
+    bad = tmp_path / "bad.onnx"
+    assert cli_main(["models", "import", str(plain), "--kind", "onnx", "--out", str(bad), "--skeleton",
+                     "HALPE_26"]) != 0
+    assert not bad.exists() and not list(tmp_path.glob(".bad*"))
+    assert "26 keypoints" in capsys.readouterr().err
+    # models export: the shipped SimpleBaseline as ONNX, same joints
+    sb = tmp_path / "sb.onnx"
+    assert cli_main(["models", "export", "simplebaseline", "--out", str(sb)]) == 0
+    from adafuse.data.joints import OCCLUSION_PERSON
+
+    assert ONNXBackbone(sb).joint_names == OCCLUSION_PERSON

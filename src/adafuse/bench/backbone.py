@@ -73,6 +73,9 @@ def run(args: argparse.Namespace) -> dict:
             out["pretrained_invoke_ms"] = _time(lambda: bb.raw_heatmaps(crop), repeats)
     out.update(_onnx(images, boxes, repeats, quick, out.get("simplebaseline_ms_per_view")))
     out["pretrained_ms_per_view"] = out.get("pretrained_full_ms_per_view")
+    for key in [k for k in out if k.startswith("onnx_") and k.endswith("_ms_per_view")]:
+        if out["pretrained_ms_per_view"]:
+            out[f"ratio_{key[:-len('_ms_per_view')]}_to_pretrained"] = out[key] / out["pretrained_ms_per_view"]
     if out["pretrained_ms_per_view"] is None:
         out["pretrained_note"] = f"blazepose-full not cached: run {store.fetch_command('blazepose-full')}"
     else:

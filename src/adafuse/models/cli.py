@@ -37,10 +37,16 @@ def register(parser: argparse.ArgumentParser) -> None:
     im = sub.add_parser("import", help="convert a released PoseResNet checkpoint (official AdaFuse, Microsoft "
                         "SimpleBaseline, mmpose) into an adafuse backbone checkpoint")
     im.add_argument("file", help="the released checkpoint (.pth / .pth.tar / .pt), read without running code")
-    im.add_argument("--kind", required=True, choices=["adafuse-official", "simplebaseline"],
+    im.add_argument("--kind", required=True, choices=["adafuse-official", "simplebaseline", "onnx"],
                     help="adafuse-official: 20-channel union head (or a dataset's joints); simplebaseline: COCO-17 / "
-                         "MPII-16 head")
-    im.add_argument("--out", required=True, help="the checkpoint to write (.pt)")
+                         "MPII-16 head; onnx: an ONNX pose model, copied with the settings below in its metadata")
+    im.add_argument("--out", required=True, help="the checkpoint to write (.pt; .onnx for --kind onnx)")
+    im.add_argument("--skeleton", help="onnx: COCO_17, HALPE_26, H36M_17, WHOLEBODY_133 (default: from the keypoint "
+                                       "count and file name)")
+    im.add_argument("--heatmap", choices=["msra", "udp", "adafuse"],
+                    help="onnx heatmap models: cell convention (msra: mmpose MSRAHeatmap, HRNet, SimpleBaseline; udp: "
+                         "UDPHeatmap, ViTPose)")
+    im.add_argument("--channels", choices=["rgb", "bgr"], help="onnx: channel order the model was trained on (rgb)")
     im.add_argument("--joints", help="dataset (official: occlusion-person [default], h36m, totalcapture, panoptic; "
                                      "simplebaseline: coco, mpii) or comma-separated joint names of the head")
     im.add_argument("--input-size", help="crop WIDTHxHEIGHT (default: from a file name like ..._256x192 (HxW), "
@@ -127,6 +133,23 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace) -> int:
     from adafuse.errors import AdafuseError
     from adafuse.models.convert import WEIGHT_NET_NOT_CONVERTIBLE, import_checkpoint
+
+    if args.kind == "onnx":
+        from adafuse.models.onnx import ONNXBackbone, tag_onnx
+
+        settings = {k: v for k, v in (("skeleton", args.skeleton), ("heatmap", args.heatmap),
+                                      ("channels", args.channels)) if v is not None}
+        out = tag_onnx(args.file, args.out, settings)
+        bb = ONNXBackbone(out)
+        info = {"out": str(out), "kind": bb.kind, "skeleton": bb.skeleton, "joint_names": list(bb.joint_names),
+                "input_size": list(bb.input_size), "heatmap": bb.heatmap if bb.kind == "heatmap" else None,
+                "channels": bb.channels}
+        print(json.dumps(info) if args.json else
+              f"{out}: {bb.kind} model, {bb.skeleton} ({len(bb.joint_names)} joints), input {bb.input_size[0]}x"
+              f"{bb.input_size[1]}, {bb.channels.upper()}\nuse it: adafuse infer --backbone {out} ...")
+        return 0
+    if args.skeleton or args.heatmap or args.channels:
+        raise AdafuseError("--skeleton, --heatmap and --channels are for --kind onnx")
 
     size = None
     if args.input_size:

@@ -5,7 +5,8 @@ Two output kinds, told apart by the graph's outputs:
 
 - heatmap models: one output (N, K, h, w). Cell convention ``heatmap``: ``"msra"`` (mmpose's MSRAHeatmap and the
   official SimpleBaseline: cell ``i`` at input pixel ``i * W / w``; the default), ``"udp"`` (mmpose's UDPHeatmap,
-  e.g. ViTPose: ``x_hm = x_in (w - 1) / (W - 1)``) or ``"adafuse"`` (our ``input_to_heatmap``, for our own exports).
+  e.g. ViTPose: ``x_hm = x_in (w - 1) / (W - 1)``; the default when the file name says ``vitpose`` or ``udp``, as
+  rtmlib decodes ViTPose) or ``"adafuse"`` (our ``input_to_heatmap``, for our own exports).
 - SimCC models (RTMPose, RTMW): two outputs (N, K, W * r) and (N, K, H * r), split ratio ``r`` = 2.0, bin ``b`` at
   input pixel ``b / r``. Each 1D distribution is clamped at 0 and averaged over bins of ``simcc_stride`` input
   pixels (``f = simcc_stride * r`` bins; 4 px by default, the resolution of a SimpleBaseline heatmap, so that fusion
@@ -118,6 +119,8 @@ def _session(model: bytes | str, num_threads: int):
     opts.intra_op_num_threads = max(int(num_threads), 1)
     opts.inter_op_num_threads = 1
     opts.log_severity_level = 3
+    # no busy-waiting threads: on a shared CPU they cost more than they save (as OMP_WAIT_POLICY=PASSIVE for torch)
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         return ort.InferenceSession(model, sess_options=opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own Fail / InvalidGraph / ... types
@@ -273,7 +276,8 @@ class ONNXBackbone(Backbone):
         self.channels = setting(channels, "channels", "rgb")
         if self.channels not in ("rgb", "bgr"):
             raise AdafuseError(f"channels must be 'rgb' or 'bgr', got {self.channels!r}")
-        self.heatmap = setting(heatmap, "heatmap", "msra")
+        udp = any(w in self.name.lower() for w in ("vitpose", "udp"))
+        self.heatmap = setting(heatmap, "heatmap", "udp" if udp else "msra")
         if self.heatmap not in HEATMAP_CONVENTIONS:
             raise AdafuseError(f"heatmap convention must be one of {HEATMAP_CONVENTIONS}, got {self.heatmap!r}")
         self.simcc_stride = float(simcc_stride)
@@ -369,3 +373,31 @@ def export_backbone(backbone, path: str | Path) -> Path:
             "channels": "rgb", "padding": float(backbone.padding),
             "heatmap": "msra" if isinstance(backbone, ImportedSimpleBaseline) else "adafuse"}
     return export_onnx(backbone.net.eval(), path, backbone.input_size, ["heatmaps"], meta)
+
+
+def tag_onnx(src: str | Path, out: str | Path, settings: dict) -> Path:
+    """Copy an ONNX model with adafuse settings in its metadata (``skeleton``, ``heatmap``, ``channels``, ``mean``,
+    ``std``, ``padding``), so that ``--backbone OUT.onnx`` needs no options; checked by loading the copy."""
+    try:
+        import onnx
+    except ImportError as exc:
+        raise MissingDependencyError(f"tagging needs the onnx package; run: {INSTALL_HINT}") from exc
+    model, _ = resolve_model(src)
+    proto = onnx.load_from_string(model) if isinstance(model, bytes) else onnx.load(model)
+    keep = [p for p in proto.metadata_props if not p.key.startswith("adafuse.") or p.key[8:] not in settings]
+    del proto.metadata_props[:]
+    proto.metadata_props.extend(keep)
+    for key, value in settings.items():
+        entry = proto.metadata_props.add()
+        entry.key, entry.value = f"adafuse.{key}", json.dumps(value)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    onnx.save(proto, str(tmp))
+    try:
+        ONNXBackbone(tmp)  # a bad setting (a skeleton of another size, ...) fails here, not at the first frame
+    except Exception:
+        tmp.unlink()
+        raise
+    os.replace(tmp, out)
+    return out

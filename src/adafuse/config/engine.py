@@ -4,11 +4,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from adafuse.config.base import Checked, limit
+
 VIEW_WEIGHTS = ("usable", "confidence")
 
 
 @dataclass(frozen=True)
-class EngineConfig:
+class EngineConfig(Checked):
     """Settings of ``adafuse.engine.reconstruct``.
 
     Attributes:
@@ -19,6 +21,6 @@ class EngineConfig:
         seed: RANSAC sampling seed.
     """
 
-    view_weights: str = "usable"
-    ransac_threshold_px: float = 20.0
-    seed: int = 0
+    view_weights: str = limit("usable", choices=VIEW_WEIGHTS)
+    ransac_threshold_px: float = limit(20.0, ge=0)  # 0: evaluate picks one (triangulate_ransac needs > 0)
+    seed: int = limit(0, ge=0)

@@ -23,8 +23,8 @@ def test_simcc_outputs():
 
 
 def test_exported_stand_in_runs_as_an_onnx_backbone(tmp_path):
-    pytest.importorskip("onnx")
-    pytest.importorskip("onnxruntime")
+    import onnx  # noqa: F401  (adafuse[onnx] is in the test extra: never skipped)
+    import onnxruntime  # noqa: F401
     from adafuse.models.onnx import ONNXBackbone, export_onnx
 
     path = export_onnx(RTMPoseStandIn("t", 26).eval(), tmp_path / "rtmpose-t_halpe26-256x192.onnx", (192, 256),

@@ -4,7 +4,8 @@ channel of its crop as its heatmaps, so that a red blob painted at a known image
 pixel through the crop, the model's cell convention and our affine.
 
 The conversions without a model (SimCC -> heatmap, affines, skeletons, file resolution, the missing-dependency
-error) run without onnxruntime; the rest is skipped when ``adafuse[onnx]`` is not installed."""
+error) run without onnxruntime; the rest needs ``adafuse[onnx]`` (in the test extra) and fails without it, never
+skipped."""
 
 import sys
 import zipfile
@@ -211,8 +212,10 @@ POINTS = [(300.4, 211.7), (402.9, 260.2), (251.2, 188.6)]
 
 @pytest.fixture(scope="module")
 def ort():
-    pytest.importorskip("onnx")
-    return pytest.importorskip("onnxruntime")
+    import onnx  # noqa: F401  (the test extra installs adafuse[onnx]: these tests run, never skipped)
+    import onnxruntime
+
+    return onnxruntime
 
 
 @pytest.mark.parametrize("convention", ["msra", "udp", "adafuse"])

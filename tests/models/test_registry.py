@@ -102,8 +102,8 @@ def test_shipped_simplebaseline_by_name():
 
 
 def test_onnx_file_by_path(tmp_path):
-    pytest.importorskip("onnx")
-    pytest.importorskip("onnxruntime")
+    import onnx  # noqa: F401  (adafuse[onnx] is in the test extra: never skipped)
+    import onnxruntime  # noqa: F401
     from adafuse.models.onnx import ONNXBackbone, export_onnx
 
     from .test_onnx import POINTS, RedHeatmaps, _blob_views, _image_positions

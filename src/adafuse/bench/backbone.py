@@ -12,7 +12,8 @@ weights, exported here: the shipped SimpleBaseline setting (``onnx_simplebaselin
 the torch figure of the same network), Microsoft's COCO SimpleBaseline ResNet-50 at 256 x 192 (the released
 ``pose_resnet_50_256x192``), and RTMPose-t / -m at 256 x 192 with a HALPE-26 head (rtmlib's body7-halpe26
 models; ``adafuse.bench.standins.RTMPoseStandIn``, the published architecture and parameter count), whose SimCC
-outputs become 64 x 48 heatmaps.
+outputs become 64 x 48 heatmaps; HRNet-W32 and ViTPose-S / -B at 256 x 192 with a COCO-17 heatmap head
+(``HRNetStandIn``, ``ViTPoseStandIn``).
 """
 
 from __future__ import annotations
@@ -93,28 +94,32 @@ def _onnx(images, boxes, repeats: int, quick: bool, torch_ms: float | None) -> d
         from adafuse.models.onnx import INSTALL_HINT
 
         return {"onnx_note": f"onnxruntime / onnx not installed: {INSTALL_HINT}"}
-    from adafuse.bench.standins import RTMPoseStandIn
+    from adafuse.bench.standins import HRNetStandIn, RTMPoseStandIn, ViTPoseStandIn
     from adafuse.models.onnx import ONNXBackbone, export_onnx
     from adafuse.models.simplebaseline import PoseResNet
 
     V = images.shape[1]
     threads = max(torch.get_num_threads(), 1)
     out: dict = {}
-    models = {  # key -> (network, input size, output names, metadata)
-        "onnx_simplebaseline": (PoseResNet(18, 15, 32, 128), (128, 128), ["heatmaps"],
+    models = {  # key -> (network maker, input size, output names, metadata); built only when timed
+        "onnx_simplebaseline": (lambda: PoseResNet(18, 15, 32, 128), (128, 128), ["heatmaps"],
                                 {"heatmap": "adafuse", "mean": [0.0] * 3, "std": [255.0] * 3,
                                  "joint_names": [f"j{i}" for i in range(15)]}),
-        "onnx_simplebaseline_r50_256x192": (PoseResNet(50, 17, 64, 256), (192, 256), ["heatmaps"], {}),
-        "onnx_rtmpose_t_256x192": (RTMPoseStandIn("t", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
-        "onnx_rtmpose_m_256x192": (RTMPoseStandIn("m", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
+        "onnx_simplebaseline_r50_256x192": (lambda: PoseResNet(50, 17, 64, 256), (192, 256), ["heatmaps"], {}),
+        "onnx_rtmpose_t_256x192": (lambda: RTMPoseStandIn("t", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
+        "onnx_rtmpose_m_256x192": (lambda: RTMPoseStandIn("m", 26), (192, 256), ["simcc_x", "simcc_y"], {}),
+        "onnx_hrnet_w32_256x192": (lambda: HRNetStandIn(32, 17), (192, 256), ["heatmaps"], {}),
+        "onnx_vitpose_s_256x192": (lambda: ViTPoseStandIn("s", 17), (192, 256), ["heatmaps"], {"heatmap": "udp"}),
+        "onnx_vitpose_b_256x192": (lambda: ViTPoseStandIn("b", 17), (192, 256), ["heatmaps"], {"heatmap": "udp"}),
     }
     with tempfile.TemporaryDirectory() as tmp:
-        for key, (net, size, names, meta) in models.items():
+        for key, (make, size, names, meta) in models.items():
             if quick and key not in ("onnx_simplebaseline", "onnx_rtmpose_t_256x192"):
                 continue
-            path = export_onnx(net.eval(), Path(tmp) / f"{key}.onnx", size, names, meta)
+            path = export_onnx(make().eval(), Path(tmp) / f"{key}.onnx", size, names, meta)
             bb = ONNXBackbone(path, num_threads=threads)
             out[f"{key}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+            path.unlink()  # ViTPose-B is 360 MB
     if torch_ms:
         out["ratio_onnx_to_torch_simplebaseline"] = out["onnx_simplebaseline_ms_per_view"] / torch_ms
     return out

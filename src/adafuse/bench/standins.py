@@ -8,6 +8,10 @@ channels, each flattened and embedded to 256 dims, one gated attention unit over
 to the x and y SimCC bins at split ratio 2). It is written from that description, not from mmpose's code; its
 parameter count is checked against the published one (RTMPose-m: 13.59 M) in the tests. The outputs are the
 RTMPose ONNX signature: ``simcc_x`` (N, K, 2 W), ``simcc_y`` (N, K, 2 H).
+
+``ViTPoseStandIn`` (ViTPose-S / -B / -L, classic decoder) and ``HRNetStandIn`` (HRNet-W32 / -W48) are the common
+heatmap exports ((N, K, H / 4, W / 4)), likewise written from their papers' descriptions, parameter counts checked
+against the published ones (ViTPose-B 89.99 M, HRNet-W32 28.54 M at COCO-17).
 """
 
 from __future__ import annotations
@@ -124,3 +128,161 @@ class RTMPoseStandIn(nn.Module):
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
         tokens = self.gau(self.embed(self.final(self.backbone(x)).flatten(2)))
         return self.cls_x(tokens), self.cls_y(tokens)
+
+
+# ---- ViTPose (heatmap head) ------------------------------------------------------------------------------------------
+
+# name -> (embedding dim, depth, heads) of ViTPose-S / -B / -L (ViT backbones, patch 16, MLP ratio 4)
+VITPOSE_SIZES = {"s": (384, 12, 6), "b": (768, 12, 12), "l": (1024, 24, 16)}
+
+
+class _ViTBlock(nn.Module):  # pre-norm transformer block: multi-head self-attention, then a 4x MLP
+    def __init__(self, dim: int, heads: int) -> None:
+        super().__init__()
+        self.norm1, self.norm2 = nn.LayerNorm(dim, eps=1e-6), nn.LayerNorm(dim, eps=1e-6)
+        self.heads = heads
+        self.qkv, self.proj = nn.Linear(dim, 3 * dim), nn.Linear(dim, dim)
+        self.mlp = nn.Sequential(nn.Linear(dim, 4 * dim), nn.GELU(), nn.Linear(4 * dim, dim))
+
+    def forward(self, x: Tensor) -> Tensor:  # (N, L, C)
+        N, L, C = x.shape
+        q, k, v = self.qkv(self.norm1(x)).reshape(N, L, 3, self.heads, C // self.heads).permute(2, 0, 3, 1, 4)
+        a = torch.softmax(q @ k.transpose(-2, -1) / math.sqrt(C // self.heads), -1) @ v  # (N, heads, L, C / heads)
+        x = x + self.proj(a.transpose(1, 2).reshape(N, L, C))
+        return x + self.mlp(self.norm2(x))
+
+
+class ViTPoseStandIn(nn.Module):
+    """ViTPose-``size`` (s, b, l) with its classic decoder, random weights: (N, 3, H, W) -> heatmaps (N, K, H / 4,
+    W / 4).
+
+    ViTPose's published design: a plain ViT (16 x 16 patch embedding with padding 2, a learned position embedding
+    with a class-token slot, pre-norm blocks of self-attention and a 4x MLP, a final layer norm) on the 16 x 12
+    tokens of a 256 x 192 crop, then two 4 x 4 stride-2 deconvolutions (256 channels, batch norm, ReLU) and a 1 x 1
+    convolution to K heatmaps. Parameter counts are checked against the published ones in the tests.
+
+    Args:
+        size: ``s``, ``b`` or ``l``.
+        num_keypoints: K.
+        input_size: (width, height), multiples of 16.
+    """
+
+    def __init__(self, size: str = "b", num_keypoints: int = 17, input_size: tuple[int, int] = (192, 256)) -> None:
+        super().__init__()
+        dim, depth, heads = VITPOSE_SIZES[size]
+        W, H = input_size
+        self.grid = (H // 16, W // 16)
+        self.patch = nn.Conv2d(3, dim, 16, 16, padding=2)
+        self.pos = nn.Parameter(torch.zeros(1, self.grid[0] * self.grid[1] + 1, dim))
+        self.blocks = nn.Sequential(*[_ViTBlock(dim, heads) for _ in range(depth)])
+        self.norm = nn.LayerNorm(dim, eps=1e-6)
+        layers: list[nn.Module] = []
+        for cin in (dim, 256):
+            layers += [nn.ConvTranspose2d(cin, 256, 4, 2, 1, bias=False), nn.BatchNorm2d(256), nn.ReLU(inplace=True)]
+        self.head = nn.Sequential(*layers, nn.Conv2d(256, num_keypoints, 1))
+
+    def forward(self, x: Tensor) -> Tensor:
+        t = self.patch(x)  # (N, C, H / 16, W / 16)
+        N, C, h, w = t.shape
+        t = t.flatten(2).transpose(1, 2) + self.pos[:, 1:] + self.pos[:, :1]
+        t = self.norm(self.blocks(t))
+        return self.head(t.transpose(1, 2).reshape(N, C, h, w))
+
+
+# ---- HRNet (heatmap head) --------------------------------------------------------------------------------------------
+
+
+def _bn_conv(cin: int, cout: int, k: int, stride: int = 1, relu: bool = True) -> nn.Sequential:
+    layers: list[nn.Module] = [nn.Conv2d(cin, cout, k, stride, k // 2, bias=False), nn.BatchNorm2d(cout)]
+    return nn.Sequential(*layers, nn.ReLU(inplace=True)) if relu else nn.Sequential(*layers)
+
+
+class _Basic(nn.Module):
+    def __init__(self, c: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(_bn_conv(c, c, 3), _bn_conv(c, c, 3, relu=False))
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.relu(x + self.body(x))
+
+
+class _Bottleneck(nn.Module):
+    def __init__(self, cin: int, mid: int) -> None:
+        super().__init__()
+        self.body = nn.Sequential(_bn_conv(cin, mid, 1), _bn_conv(mid, mid, 3), _bn_conv(mid, 4 * mid, 1, relu=False))
+        self.down = _bn_conv(cin, 4 * mid, 1, relu=False) if cin != 4 * mid else nn.Identity()
+
+    def forward(self, x: Tensor) -> Tensor:
+        return F.relu(self.down(x) + self.body(x))
+
+
+class _HRModule(nn.Module):
+    """Parallel branches of 4 basic blocks, then every branch fused into each of the first ``outputs`` outputs
+    (upsampled with a 1 x 1 convolution + nearest interpolation, downsampled with strided 3 x 3 convolutions)."""
+
+    def __init__(self, widths: tuple[int, ...], outputs: int | None = None) -> None:
+        super().__init__()
+        self.branches = nn.ModuleList(nn.Sequential(*[_Basic(c) for _ in range(4)]) for c in widths)
+        self.fuse = nn.ModuleList()
+        for i, ci in enumerate(widths[:outputs]):
+            row = nn.ModuleList()
+            for j, cj in enumerate(widths):
+                if j > i:
+                    row.append(_bn_conv(cj, ci, 1, relu=False))
+                elif j == i:
+                    row.append(nn.Identity())
+                else:
+                    steps = [_bn_conv(cj, cj, 3, 2) for _ in range(i - j - 1)]
+                    row.append(nn.Sequential(*steps, _bn_conv(cj, ci, 3, 2, relu=False)))
+            self.fuse.append(row)
+
+    def forward(self, xs: list[Tensor]) -> list[Tensor]:
+        xs = [b(x) for b, x in zip(self.branches, xs)]
+        out = []
+        for i, row in enumerate(self.fuse):
+            y = xs[i]
+            for j, f in enumerate(row):
+                if j != i:
+                    z = f(xs[j])
+                    y = y + (F.interpolate(z, size=xs[i].shape[-2:], mode="nearest") if j > i else z)
+            out.append(F.relu(y))
+        return out
+
+
+class HRNetStandIn(nn.Module):
+    """HRNet-W``width`` (32, 48) for top-down pose, random weights: (N, 3, H, W) -> heatmaps (N, K, H / 4, W / 4).
+
+    HRNet's published design: a stem of two stride-2 3 x 3 convolutions (64 channels), stage 1 of four bottleneck
+    blocks (256 channels), then stages 2 / 3 / 4 of 1 / 4 / 3 high-resolution modules with 2 / 3 / 4 parallel
+    branches of widths W, 2 W, 4 W, 8 W (each a new branch made by a strided 3 x 3 convolution of the previous
+    lowest one), the last module fusing into the highest-resolution branch only, and a 1 x 1 convolution of that
+    branch to K heatmaps.
+
+    Args:
+        width: 32 or 48.
+        num_keypoints: K.
+    """
+
+    def __init__(self, width: int = 32, num_keypoints: int = 17) -> None:
+        super().__init__()
+        self.stem = nn.Sequential(_bn_conv(3, 64, 3, 2), _bn_conv(64, 64, 3, 2),
+                                  _Bottleneck(64, 64), *[_Bottleneck(256, 64) for _ in range(3)])
+        widths = [width * 2 ** i for i in range(4)]
+        self.transitions = nn.ModuleList([nn.ModuleList([_bn_conv(256, widths[0], 3), _bn_conv(256, widths[1], 3, 2)])])
+        self.stages = nn.ModuleList([nn.Sequential(_HRModule(tuple(widths[:2])))])
+        for n_branch, n_modules in ((3, 4), (4, 3)):
+            self.transitions.append(nn.ModuleList([_bn_conv(widths[n_branch - 2], widths[n_branch - 1], 3, 2)]))
+            last = 1 if n_branch == 4 else None  # the last stage's final module: one output
+            self.stages.append(nn.Sequential(*[_HRModule(tuple(widths[:n_branch]), last if m == n_modules - 1 else None)
+                                               for m in range(n_modules)]))
+        self.final = nn.Conv2d(width, num_keypoints, 1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = self.stem(x)
+        xs = [t(x) for t in self.transitions[0]]
+        for s, stage in enumerate(self.stages):
+            if s > 0:
+                xs = xs + [self.transitions[s][0](xs[-1])]
+            for module in stage:
+                xs = module(xs)
+        return self.final(xs[0])

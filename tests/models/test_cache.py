@@ -119,3 +119,37 @@ def test_the_flip_test_setting_identifies_a_checkpoint_cache(tmp_path):
     assert make_predictor("gt-noisy", PseudoBackboneConfig(), flip_test=True)[1].get("flip_test") is None
     folders = {cache_folder("c", "o", "d", "val", str(tmp_path / "model.pt"), flip) for flip in (True, False)}
     assert len(folders) == 2 and any(f.name.endswith("-flip") for f in folders)
+
+
+def test_imported_and_onnx_backbones_make_caches_of_our_joints(tmp_path):
+    # the weight net is trained on caches of our 15 joints: a released checkpoint (models import) or an ONNX model
+    # of another skeleton is mapped onto them (adafuse.models.registry), so `adafuse train fusion` can use it
+    import onnx  # noqa: F401  (adafuse[onnx] is in the test extra: never skipped)
+
+    from adafuse.data.joints import OCCLUSION_PERSON
+    from adafuse.models.cache import make_predictor
+    from adafuse.models.convert import import_checkpoint
+    from adafuse.models.onnx import export_onnx
+    from adafuse.models.registry import JointMapped
+
+    from .test_convert import official_state
+    from .test_onnx import POINTS, RedHeatmaps, _blob_views, _image_positions
+
+    torch.save({"state_dict": official_state(joints=17)}, tmp_path / "pose_resnet_18_96x64.pth.tar")
+    import_checkpoint(tmp_path / "pose_resnet_18_96x64.pth.tar", tmp_path / "coco.pt", "simplebaseline")
+    halpe = export_onnx(RedHeatmaps(26, "msra"), tmp_path / "halpe.onnx", (192, 256), ["heatmaps"])
+    imgs, boxes = _blob_views(POINTS)
+    for path in (tmp_path / "coco.pt", halpe):
+        predict, meta = make_predictor(str(path), PseudoBackboneConfig())
+        assert meta["backbone"] == str(path.resolve())
+        heatmaps, affine = predict({"images": imgs, "box": boxes})
+        assert heatmaps.shape[:3] == (1, 3, len(OCCLUSION_PERSON)) and affine.shape == (1, 3, 3, 3)
+    # the ONNX model's blob comes back at every exact joint (hips, knees, ...) through the mapping
+    from adafuse.models.cache import load_backbone
+
+    bb = load_backbone(str(halpe))
+    assert isinstance(bb, JointMapped) and bb.joint_names == OCCLUSION_PERSON
+    pos, _ = _image_positions(bb(imgs, boxes))
+    assert float((pos - torch.tensor(POINTS, dtype=torch.float64)[None, :, None]).norm(dim=-1).max()) < 0.3
+    with pytest.raises(AdafuseError, match="test-time flip"):
+        make_predictor(str(halpe), PseudoBackboneConfig(), flip_test=True)

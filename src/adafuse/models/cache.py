@@ -174,23 +174,24 @@ PRETRAINED = "pretrained"
 
 
 def load_backbone(spec: str, flip_test: bool = False) -> Any:
-    """A backbone from a spec: a SimpleBaseline checkpoint path (``adafuse train backbone``; ``flip_test``: its
-    test-time flip), or ``pretrained[:VARIANT]`` for MediaPipe BlazePose (``adafuse.models.pretrained``, variant
-    lite/full/heavy; no flip)."""
+    """A backbone from a spec: ``pretrained[:VARIANT]`` for MediaPipe BlazePose (``adafuse.models.pretrained``,
+    variant lite/full/heavy; no flip), else a file through ``adafuse.models.registry.load_backbone``: a SimpleBaseline
+    checkpoint (``adafuse train backbone``; ``flip_test``: its test-time flip), an imported released checkpoint
+    (``adafuse models import``) or an ONNX model, its skeleton mapped onto our joints."""
     if spec == PRETRAINED or spec.startswith(PRETRAINED + ":"):
         from adafuse.models.pretrained import BlazePose
 
         variant = spec.split(":", 1)[1] if ":" in spec else "full"
         return BlazePose(variant)
-    from adafuse.models.simplebaseline import SimpleBaseline
+    from adafuse.models.registry import load_backbone as load_any  # onnxruntime is an optional dependency
 
-    return SimpleBaseline.from_checkpoint(spec, flip_test=flip_test)
+    return load_any(spec, num_threads=max(torch.get_num_threads(), 1), **({"flip_test": True} if flip_test else {}))
 
 
 def make_predictor(backbone: str, pseudo: PseudoBackboneConfig, flip_test: bool = False
                    ) -> tuple[Predictor, dict[str, Any]]:
-    """A predictor for ``backbone`` ("gt-noisy", "pretrained[:VARIANT]" or a checkpoint path; ``flip_test`` for a
-    checkpoint) and the metadata that identifies it (so a cache made by another backbone or setting is never
+    """A predictor for ``backbone`` ("gt-noisy", "pretrained[:VARIANT]", a checkpoint path or an ONNX file;
+    ``flip_test`` for a SimpleBaseline checkpoint) and the metadata that identifies it (so a cache made by another backbone or setting is never
     reused)."""
     if backbone == GT_NOISY:
         return pseudo_predictor(pseudo), {"backbone": GT_NOISY, "pseudo": config_to_dict(pseudo)}

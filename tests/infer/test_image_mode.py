@@ -75,7 +75,7 @@ def test_image_mode_tracks_the_person_from_the_previous_pose(tmp_path, monkeypat
     write_images(tmp_path / "images", cams)
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     det, bb = FakeDetector(uv), FakeBackbone(uv)
-    monkeypatch.setattr(pipeline, "_load_detector", lambda: det)
+    monkeypatch.setattr(pipeline, "_load_detector", lambda cfg: det)
     monkeypatch.setattr(pipeline, "_load_backbone", lambda cfg: bb)
     res = pipeline.run_inference(
         pipeline.InferenceInputs(calib, tmp_path / "out", images=tmp_path / "images"),

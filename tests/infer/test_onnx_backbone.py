@@ -2,8 +2,8 @@
 here: its 17 (COCO-17) heatmap channels are the red channel of the crop (even channels) and the green channel (odd
 channels), so two coloured blobs painted at the projections of two 3D points in four synthetic videos must come back
 as those two 3D points, through the video reader, a person box, the crop, the model's heatmap convention, our affine
-and the triangulation. The person detector is a stand-in that boxes the coloured pixels (the real one needs a fetched
-model and a real person)."""
+and the triangulation. The person detector is a tiny ONNX model with YOLOX's signature that boxes the coloured pixels
+(``--detector FILE.onnx``; BlazePose's needs a fetched model and a real person)."""
 
 import json
 
@@ -16,8 +16,6 @@ import onnx  # noqa: F401  (adafuse[onnx] is in the test extra: these tests run,
 import onnxruntime  # noqa: F401
 
 from adafuse.cli import main as cli_main
-from adafuse.infer import pipeline
-from adafuse.models.detector import Detections
 from adafuse.models.onnx import IMAGENET_MEAN_255, IMAGENET_STD_255, SKELETONS, export_onnx
 
 from infer_rig import make_cameras, write_pose2sim_toml
@@ -64,21 +62,22 @@ def write_videos(root, cams, uv, sigma=6.0):
     return paths
 
 
-class ColourDetector:
-    """Boxes the bright red / green pixels of an RGB image (margin 60 px)."""
+class ColourBoxes(torch.nn.Module):
+    """A person detector with YOLOX's ONNX signature (mmdeploy end2end: raw BGR pixels in; dets (1, N, 5), labels
+    (1, N) out): one box, 40 px around the pixels whose green or red is above 150, label 0."""
 
-    def __init__(self):
-        self.calls = 0
+    def forward(self, x):
+        m = x[:, 1:3].amax(1)[0] > 150
+        h, w = m.shape
+        ys = torch.arange(h, dtype=x.dtype)[:, None].expand(h, w)
+        xs = torch.arange(w, dtype=x.dtype)[None, :].expand(h, w)
+        big = torch.full((), 1e6, dtype=x.dtype)
+        box = torch.stack([torch.where(m, xs, big).amin() - 40, torch.where(m, ys, big).amin() - 40,
+                           torch.where(m, xs, -big).amax() + 40, torch.where(m, ys, -big).amax() + 40])
+        return torch.cat([box, torch.full((1,), 0.9)])[None, None], torch.zeros(1, 1, dtype=torch.long)
 
-    def detect_image(self, image):
-        self.calls += 1
-        ys, xs = np.nonzero(image[..., :2].max(-1) > 100)
-        box = np.array([xs.min() - 60, ys.min() - 60, xs.max() + 60, ys.max() + 60], np.float64)
-        c = np.array([xs.mean(), ys.mean()])
-        return Detections(box[None], np.stack([c] * 4)[None], np.array([0.9]))
 
-
-def test_infer_videos_with_an_onnx_backbone_through_the_cli(tmp_path, monkeypatch, capsys):
+def test_infer_videos_with_onnx_backbone_and_detector_through_the_cli(tmp_path, capsys):
     cams = make_cameras(size=640, f=560.0)
     P = points3d()
     uv = cams.project(torch.from_numpy(P).unsqueeze(1).expand(T, len(cams), 2, 3)).numpy()  # (T, V, 2, 2)
@@ -86,22 +85,21 @@ def test_infer_videos_with_an_onnx_backbone_through_the_cli(tmp_path, monkeypatc
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     model = export_onnx(RedGreenHeatmaps(), tmp_path / "models" / "tiny_coco-256x192.onnx", (192, 256),
                         ["heatmaps"])
-    det = ColourDetector()
-    monkeypatch.setattr(pipeline, "_load_detector", lambda: det)
+    detector = export_onnx(ColourBoxes(), tmp_path / "models" / "yolox_tiny_640x640.onnx", (640, 640),
+                           ["dets", "labels"], dynamic_batch=False)
     out = tmp_path / "out"
     rc = cli_main(["infer", "--calib", str(calib), "--videos", *map(str, videos), "--out", str(out),
-                   "--backbone", str(model), "--method", "nofuse", "--overlays", "1", "--no-plot", "--quiet",
+                   "--backbone", str(model), "--detector", str(detector), "--method", "nofuse", "--overlays", "1", "--no-plot", "--quiet",
                    "--json"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
-    assert det.calls == len(cams)  # detected on the first frame, then followed from the previous 3D pose
     for key in ("json", "npz", "trc", "c3d"):
         assert (out / f"joints3d.{key}").is_file()
     assert len(list((out / "overlays").glob("*.jpg"))) == len(cams)
     res = np.load(out / "joints3d.npz")
     names = [str(n) for n in res["joint_names"]]
     assert names == list(SKELETONS["COCO_17"])  # the model's own skeleton (--joints input)
-    assert summary["config"]["backbone"] == str(model)
+    assert (summary["config"]["backbone"], summary["config"]["detector"]) == (str(model), str(detector))
     assert res["joints"].shape == (T, 17, 3) and bool(res["valid"].all())
     truth = P[:, np.arange(17) % 2]  # (T, 17, 3): even joints at the red point, odd at the green one
     # NoFuse: each view's own heatmap maximum, so the 2D joints are the blobs seen through the ONNX model (within

@@ -67,6 +67,9 @@ class InferConfig(Checked):
         synthetic renders), a checkpoint of ``adafuse models import`` / ``adafuse train backbone``, or an ONNX model
         (``.onnx`` file, mmdeploy folder / zip, or a model name in rtmlib's cache). Its skeleton is the model's
         (COCO-17, HALPE-26, H36M-17, COCO-WholeBody's body part, ...); ``joints = "occlusion_person"`` maps it.
+    detector: the person detector of video/image mode (``adafuse.models.detector.load_detector``): ``blazepose``
+        (BlazePose's, in the ``blazepose-full`` files; the default) or a YOLOX / RTMDet ONNX with its NMS (a file,
+        mmdeploy folder / zip, or a name in rtmlib's cache, e.g. ``yolox_m_8xb8-300e_humanart-c2c7a14a``).
     detector_every: in video/image mode, run the person detector on every N-th frame and whenever tracking from
         the previous 3D pose is lost (0: only when lost).
     device: torch device for the backbone and fusion.
@@ -93,6 +96,7 @@ class InferConfig(Checked):
     frames: tuple[int, int] | None = None
     weights: str | None = None
     backbone: str = "blazepose"
+    detector: str = "blazepose"
     detector_every: int = limit(0, ge=0)
     device: str = "cpu"
     seed: int = limit(0, ge=0)

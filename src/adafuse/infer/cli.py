@@ -80,6 +80,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="2D backbone for --videos / --images: blazepose (default), blazepose-lite|heavy, "
                         "simplebaseline, a .pt of `adafuse models import`, or an ONNX model (.onnx, mmdeploy "
                         "folder / .zip, a name in rtmlib's cache); see docs/backbones.md")
+    parser.add_argument("--detector", metavar="NAME|FILE",
+                        help="person detector for --videos / --images: blazepose (default) or a YOLOX / RTMDet ONNX "
+                        "with its NMS (.onnx, mmdeploy folder / .zip, a name in rtmlib's cache)")
     parser.add_argument("--detector-every", dest="detector_every", type=int, help="re-detect persons every N frames")
     parser.add_argument("--device", help="torch device (cpu)")
     parser.add_argument("--seed", type=int, help="RANSAC seed")

@@ -133,6 +133,7 @@ class Run:
     seq: KeypointSequence | None
     reader: FrameReader | None
     backbone: Backbone | None = None
+    detector: Any = None
 
 
 def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
@@ -175,8 +176,9 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         say(f"keypoints ({seq.skeleton}, {len(seq.frames)} frames) matched to cameras {how}: "
             + _pairs(shown, idx, calib_names))
         frames = seq.frames
-        if cfg.backbone != InferConfig.backbone:
-            say(f"backbone {cfg.backbone} is not used: the 2D keypoints given are the input")
+        for key in ("backbone", "detector"):
+            if getattr(cfg, key) != getattr(InferConfig, key):
+                say(f"{key} {getattr(cfg, key)} is not used: the 2D keypoints given are the input")
         if cfg.joints == "occlusion_person":
             joint_names = OCCLUSION_PERSON
         else:
@@ -206,12 +208,14 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     if not sel:
         raise AdafuseError(f"no frames to process: frame range {cfg.frames} holds none of the input's frames "
                            f"{frames[0]}..{frames[-1]}" if frames else "no frames to process")
+    detector = None
     if seq is None:
         backbone = _load_backbone(cfg)  # before any frame: a bad model is a one-line error now
         joint_names = backbone.joint_names
         say(f"backbone {cfg.backbone}: {len(joint_names)} joints ({', '.join(joint_names)})")
+        detector = _load_detector(cfg)
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
-               reader, backbone)
+               reader, backbone, detector)
 
 
 # ---- stages 2-4: persons, heatmaps, engine, for batches of frames ------------------------------------------------------
@@ -294,7 +298,7 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
     V, J = len(run.names), len(run.joint_names)
     backbone = run.backbone
     assert backbone is not None
-    detector = None
+    detector = run.detector
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
     full = torch.cat([torch.zeros_like(run.cams.size), run.cams.size], -1).float()
@@ -318,7 +322,7 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
             box = persons.boxes_from_projection(run.cams, prev_pose)
             redetect = int(torch.isfinite(box).all(-1).sum()) < 2
         if redetect:
-            detector = detector or _load_detector()
+            assert detector is not None
             box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
         have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
         for v in range(V):
@@ -355,12 +359,11 @@ def _load_backbone(cfg: InferConfig) -> Backbone:
     return load_backbone(cfg.backbone, joints, num_threads=max(torch.get_num_threads(), 1))
 
 
-def _load_detector():
-    from adafuse.models.detector import (
-        PersonDetector,  # the TFLite runtime is an optional dependency
-    )
+def _load_detector(cfg: InferConfig):
+    """``cfg.detector``: BlazePose's person detector or a YOLOX / RTMDet ONNX (``adafuse.models.detector``)."""
+    from adafuse.models.detector import load_detector  # TFLite / onnxruntime are optional dependencies
 
-    return PersonDetector()
+    return load_detector(cfg.detector, num_threads=max(torch.get_num_threads(), 1))
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -465,7 +468,7 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
     changes: dict[str, Any] = {}
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
-                "joints", "backbone"):
+                "joints", "backbone", "detector"):
         val = getattr(args, key, None)
         if val is not None:
             changes[key] = val

@@ -151,3 +151,118 @@ def detections_to_candidates(dets: Detections, n_joints: int, root: int, neck: i
     out[:, root, 2] = dets.scores
     out[:, neck, 2] = dets.scores
     return out
+
+
+# ---- person detectors exported to ONNX (YOLOX / RTMDet, as rtmlib and mmdeploy leave them) ------------------------
+
+# per file-name family: (mean, std) in the model's channel order (BGR); YOLOX takes raw 0..255 pixels
+_ONNX_NORMALISATION = {"yolox": ((0.0, 0.0, 0.0), (1.0, 1.0, 1.0)),
+                       "rtmdet": ((103.53, 116.28, 123.675), (57.375, 57.12, 58.395))}
+
+
+def letterbox(image: np.ndarray, size: tuple[int, int], pad: int = 114) -> tuple[np.ndarray, float]:
+    """(H, W, 3) uint8 -> (h, w, 3) uint8 of ``size`` = (w, h): scaled by ``r = min(w / W, h / H)`` (sizes
+    ``int(W r)`` x ``int(H r)``, bilinear) into the top-left corner, the rest ``pad``; returns it and ``r``
+    (image pixel = input pixel / r), as YOLOX / RTMDet are fed by mmdet and rtmlib."""
+    import cv2
+
+    w, h = size
+    r = min(w / image.shape[1], h / image.shape[0])
+    nw, nh = max(int(image.shape[1] * r), 1), max(int(image.shape[0] * r), 1)
+    out = np.full((h, w, 3), pad, np.uint8)
+    out[:nh, :nw] = cv2.resize(image, (nw, nh), interpolation=cv2.INTER_LINEAR)
+    return out, r
+
+
+class ONNXPersonDetector:
+    """A YOLOX / RTMDet person detector exported to ONNX with its NMS (mmdeploy's ``end2end.onnx``, rtmlib's
+    ``yolox_*`` files): input (1, 3, h, w), outputs ``dets`` (1, N, 5) x0, y0, x1, y1, score in input pixels and
+    optionally ``labels`` (1, N) (class 0 = person kept).
+
+    The frame is letterboxed (``letterbox``), put in ``channels`` order (BGR, as mmdet trains them and rtmlib feeds
+    OpenCV frames) and normalised by ``mean`` / ``std`` (default by file name: YOLOX raw pixels, RTMDet mmdet's BGR
+    ImageNet constants). The input size comes from the graph, else an ``HxW`` in the file name, else 640 x 640. A
+    box carries rough association points (``Detections.keypoints``: 0 = mid-hip at 55 % of the box height, 2 =
+    mid-shoulder at 20 %, on the vertical centre line; 1 and 3 repeat them) for ``adafuse.infer.persons``.
+
+    Args:
+        model: an ``.onnx`` file, an mmdeploy folder / ``.zip``, or a file name in rtmlib's cache
+            (``adafuse.models.onnx.resolve_model``).
+        min_score: boxes below it are dropped (rtmlib: 0.3), as are empty ones.
+        channels: ``"bgr"`` (default) or ``"rgb"``.
+        mean, std: normalisation in ``channels`` order (default: by file name, see above).
+        num_threads: onnxruntime threads.
+    """
+
+    def __init__(self, model: str | Path, min_score: float = 0.3, channels: str = "bgr",
+                 mean: tuple[float, ...] | None = None, std: tuple[float, ...] | None = None,
+                 num_threads: int = 1) -> None:
+        import re
+
+        from adafuse.errors import AdafuseError
+        from adafuse.models.onnx import open_session, resolve_model
+
+        src, name = resolve_model(model)
+        self.name = name
+        self.session = open_session(src, num_threads)
+        if channels not in ("bgr", "rgb"):
+            raise AdafuseError(f"channels must be 'bgr' or 'rgb', got {channels!r}")
+        inp = self.session.get_inputs()[0]
+        shape = list(inp.shape)
+        if len(shape) != 4:
+            raise ShapeError(f"{name}: a person detector takes (1, 3, h, w) images, its input is {shape}")
+        if isinstance(shape[2], int) and isinstance(shape[3], int):
+            self.input_size = (shape[3], shape[2])
+        else:
+            m = re.search(r"(\d{2,4})x(\d{2,4})", name)
+            self.input_size = (int(m.group(2)), int(m.group(1))) if m else (640, 640)
+        outs = self.session.get_outputs()
+        dets = [o for o in outs if len(o.shape) == 3 and o.shape[-1] == 5]
+        if not dets:
+            raise ShapeError(f"{name}: outputs {[list(o.shape) for o in outs]}; a person detector must give dets "
+                             "(1, N, 5) with its NMS inside (mmdeploy end2end, rtmlib); raw YOLOX heads are not read")
+        self._input, self._dets = inp.name, dets[0].name
+        labels = [o for o in outs if o.name != dets[0].name and len(o.shape) == 2]
+        self._labels = labels[0].name if labels else None
+        family = next((k for k in _ONNX_NORMALISATION if k in name.lower()), "yolox")
+        dm, ds = _ONNX_NORMALISATION[family]
+        self.mean = np.asarray(mean if mean is not None else dm, np.float32)
+        self.std = np.asarray(std if std is not None else ds, np.float32)
+        self.channels, self.min_score = channels, min_score
+
+    def detect_image(self, image: np.ndarray) -> Detections:
+        """All persons in one (H, W, 3) uint8 RGB image."""
+        if image.ndim != 3 or image.shape[-1] != 3:
+            raise ShapeError(f"image must have shape (H, W, 3), got {image.shape}")
+        boxed, r = letterbox(image, self.input_size)
+        x = boxed[..., ::-1] if self.channels == "bgr" else boxed
+        x = ((x.astype(np.float32) - self.mean) / self.std).transpose(2, 0, 1)[None]
+        names = [self._dets] + ([self._labels] if self._labels else [])
+        res = self.session.run(names, {self._input: np.ascontiguousarray(x)})
+        dets = np.asarray(res[0], np.float64).reshape(-1, 5)
+        keep = (dets[:, 4] > self.min_score) & (dets[:, 2] > dets[:, 0]) & (dets[:, 3] > dets[:, 1])
+        if self._labels is not None:
+            keep &= np.asarray(res[1]).reshape(-1) == 0
+        boxes, scores = dets[keep, :4] / r, dets[keep, 4]
+        cx = (boxes[:, 0] + boxes[:, 2]) / 2
+        h = boxes[:, 3] - boxes[:, 1]
+        hip = np.stack([cx, boxes[:, 1] + 0.55 * h], -1)
+        shoulder = np.stack([cx, boxes[:, 1] + 0.20 * h], -1)
+        order = np.argsort(-scores)
+        kps = np.stack([hip, hip, shoulder, shoulder], 1)
+        return Detections(boxes[order], kps[order], scores[order])
+
+    def detect(self, images: Tensor | np.ndarray) -> list[Detections]:
+        """Persons in each of (V, H, W, 3) uint8 RGB images."""
+        arr = images.numpy() if isinstance(images, Tensor) else np.asarray(images)
+        if arr.ndim != 4 or arr.shape[-1] != 3:
+            raise ShapeError(f"images must have shape (V, H, W, 3), got {arr.shape}")
+        return [self.detect_image(im) for im in arr]
+
+
+def load_detector(name_or_file: str | Path = "blazepose", num_threads: int = 1):
+    """``blazepose`` (the default: ``PersonDetector`` on the cached ``blazepose-full`` files) or an ONNX person
+    detector (``ONNXPersonDetector``: a file, folder, zip or a name in rtmlib's cache)."""
+    if str(name_or_file) == "blazepose":
+        return PersonDetector(num_threads=max(num_threads, 1))
+    return ONNXPersonDetector(name_or_file, num_threads=num_threads)

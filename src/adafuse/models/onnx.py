@@ -110,11 +110,12 @@ def resolve_model(model: str | Path) -> tuple[bytes | str, str]:
                        "never downloaded by adafuse: pass the .onnx file you have")
 
 
-def _session(model: bytes | str, num_threads: int):
+def open_session(model: bytes | str, num_threads: int):
+    """An onnxruntime CPU session (no spinning threads); one-line errors for a missing runtime or a bad file."""
     try:
         import onnxruntime as ort
     except ImportError as exc:
-        raise MissingDependencyError(f"ONNX backbones need onnxruntime; run: {INSTALL_HINT}") from exc
+        raise MissingDependencyError(f"ONNX models need onnxruntime; run: {INSTALL_HINT}") from exc
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = max(int(num_threads), 1)
     opts.inter_op_num_threads = 1
@@ -218,7 +219,7 @@ class ONNXBackbone(Backbone):
                  simcc_stride: float = 4.0, padding: float | None = None, num_threads: int = 1,
                  batch_size: int = 8) -> None:
         src, self.name = resolve_model(model)
-        self.session = _session(src, num_threads)
+        self.session = open_session(src, num_threads)
         meta = self.session.get_modelmeta().custom_metadata_map or {}
 
         def setting(value, key, default):

@@ -115,3 +115,12 @@ def test_onnx_file_by_path(tmp_path):
     pos, _ = _image_positions(out)
     assert float((pos - torch.tensor(POINTS, dtype=torch.float64)[None, :, None]).norm(dim=-1).max()) < 0.3
     assert load_backbone(str(path), joint_names=None).joint_names == SKELETONS["HALPE_26"]
+
+
+def test_blazepose_own_skeleton_is_its_33_landmarks():
+    # the README's test command fetches the models first (as tests/infer/test_image_mode.py: missing = failure)
+    from adafuse.io.keypoints import skeleton_names
+
+    own = load_backbone("blazepose", joint_names=None, num_threads=1)
+    assert own.joint_names == skeleton_names("BLAZEPOSE") and len(own.joint_names) == 33
+    assert load_backbone("blazepose-full", num_threads=1).joint_names == OCCLUSION_PERSON

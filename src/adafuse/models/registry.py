@@ -141,7 +141,7 @@ def load_backbone(name_or_file: str | Path = DEFAULT, joint_names: Sequence[str]
         name_or_file: ``blazepose`` (default), ``blazepose-lite|full|heavy``, ``simplebaseline``, a ``.pt``
             checkpoint (``adafuse models import`` or ``adafuse train backbone``), or an ONNX model.
         joint_names: the joints the caller works with (default ``OCCLUSION_PERSON``); ``None``: the model's own
-            skeleton, unmapped (BlazePose: ``OCCLUSION_PERSON``).
+            skeleton, unmapped (BlazePose: its 33 landmarks, ``BLAZEPOSE``).
         num_threads: interpreter / onnxruntime threads (BlazePose, ONNX).
         options: passed to the backbone's constructor (e.g. ``skeleton=``, ``channels=`` for ONNX,
             ``flip_test=`` for SimpleBaseline).
@@ -159,8 +159,10 @@ def load_backbone(name_or_file: str | Path = DEFAULT, joint_names: Sequence[str]
         from adafuse.models.pretrained import BlazePose
 
         variant = "full" if name == "blazepose" else name.split("-", 1)[1]
-        return BlazePose(variant, num_threads=max(num_threads, 1), joint_names=joint_names or OCCLUSION_PERSON,
-                         **options)
+        from adafuse.io.keypoints import skeleton_names
+
+        own = skeleton_names("BLAZEPOSE")  # its 33 landmarks, named as Pose2Sim names them
+        return BlazePose(variant, num_threads=max(num_threads, 1), joint_names=joint_names or own, **options)
     if name == "simplebaseline":
         from adafuse.models.simplebaseline import SimpleBaseline
 

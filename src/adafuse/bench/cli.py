@@ -14,7 +14,7 @@ BENCHMARKS = {
     "triangulation": "DLT and RANSAC triangulation throughput and accuracy (vs aniposelib when importable)",
     "fusion": "fast epipolar line-max vs the reference definition; full fusion forward",
     "generate": "synthetic dataset generation speed and occluded fraction",
-    "backbone": "SimpleBaseline and pretrained BlazePose per-view inference time",
+    "backbone": "SimpleBaseline, pretrained BlazePose and ONNX (SimpleBaseline, RTMPose) per-view inference time",
     "infer": "adafuse infer on a 6-camera, 300-frame keypoint recording (frames/s), start-up time, video-mode backbone share",
     "multiperson": "association ms/frame (4 people, 6 cameras, synthetic) and adafuse infer --people 4 frames/s",
 }

@@ -11,7 +11,9 @@ each:
    one detection per view, that detection checked against the other views; in video / image mode, boxes from the
    person detector / the previous 3D pose for the image backbone;
 3. heatmaps: every input is a backbone (``Backbone.from_frames``): ``KeypointHeatmaps`` renders 2D detections
-   as Gaussians (peak = confidence), BlazePose runs on the images; one frame loop for all of them;
+   as Gaussians (peak = confidence), an image backbone (``InferConfig.backbone``: BlazePose by default, the
+   shipped SimpleBaseline, an imported checkpoint or an ONNX model, ``adafuse.models.registry``) runs on the
+   images; one frame loop for all of them;
 4. the reconstruction engine (``adafuse.engine.reconstruct``): fusion, 2D joints back to the image, view
    weights, triangulation: the same code ``adafuse evaluate`` measures; several people go through it in one
    batch (frames x people), each with its own detections only;
@@ -20,8 +22,8 @@ each:
    ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``; with ``people`` other than ``"1"``, a person
    axis in the JSON / NPZ and one ``joints3d_person<ID>.trc`` / ``.c3d`` per person.
 
-Every keypoint of the input's skeleton is reconstructed (``InferConfig.joints = "input"``) and named as the
-skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
+Every keypoint of the input's skeleton (the keypoint files' or the image backbone's) is reconstructed
+(``InferConfig.joints = "input"``) and named as the skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
 that cannot be used (no person, no file, a reading error) is reported once in a message and the run goes on.
 """
 
@@ -146,6 +148,8 @@ class Run:
     joint_names: tuple[str, ...]
     seq: KeypointSequence | None
     reader: FrameReader | None
+    backbone: Backbone | None = None
+    detector: Any = None
 
 
 def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
@@ -172,6 +176,7 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     calib_names = list(cams_all.names) or [f"cam{v + 1:02d}" for v in range(len(cams_all))]
     reader = FrameReader(inputs.videos, inputs.images) if (inputs.videos or inputs.images is not None) else None
     seq = None
+    backbone: Backbone | None = None
     explicit = inputs.cameras or None
     if inputs.keypoints:
         notes: list[str] = []
@@ -187,6 +192,9 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         say(f"keypoints ({seq.skeleton}, {len(seq.frames)} frames) matched to cameras {how}: "
             + _pairs(shown, idx, calib_names))
         frames = seq.frames
+        for key in ("backbone", "detector"):
+            if getattr(cfg, key) != getattr(InferConfig, key):
+                say(f"{key} {getattr(cfg, key)} is not used: the 2D keypoints given are the input")
         if cfg.joints == "occlusion_person":
             joint_names = OCCLUSION_PERSON
         else:
@@ -198,8 +206,6 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
-        # the image backbone's own skeleton: BlazePose's 33 landmarks
-        joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names("BLAZEPOSE")
     if reader is not None and seq is not None:
         ridx, _ = match_cameras(calib_names, reader.names, None)
         if ridx != idx:
@@ -218,8 +224,14 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     if not sel:
         raise AdafuseError(f"no frames to process: frame range {cfg.frames} holds none of the input's frames "
                            f"{frames[0]}..{frames[-1]}" if frames else "no frames to process")
+    detector = None
+    if seq is None:
+        backbone = _load_backbone(cfg)  # before any frame: a bad model is a one-line error now
+        joint_names = backbone.joint_names
+        say(f"backbone {cfg.backbone}: {len(joint_names)} joints ({', '.join(joint_names)})")
+        detector = _load_detector(cfg)
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
-               reader)
+               reader, backbone, detector)
 
 
 # ---- stages 2-4: persons, heatmaps, engine, for batches of frames ------------------------------------------------------
@@ -352,8 +364,9 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
-    backbone = _load_backbone(run.joint_names)
-    detector = None
+    backbone = run.backbone
+    assert backbone is not None
+    detector = run.detector
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
     full = torch.cat([torch.zeros_like(run.cams.size), run.cams.size], -1).float()
@@ -396,7 +409,7 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
                 box = persons.boxes_from_projection(run.cams, prev_pose)
                 redetect = int(torch.isfinite(box).all(-1).sum()) < 2
             if redetect:
-                detector = detector or _load_detector()
+                assert detector is not None
                 box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
             have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
             for v in range(V):
@@ -432,20 +445,19 @@ def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
     return batch
 
 
-def _load_backbone(joint_names: Sequence[str]) -> Backbone:
-    from adafuse.models.pretrained import (
-        BlazePose,  # the TFLite runtime is an optional dependency
-    )
+def _load_backbone(cfg: InferConfig) -> Backbone:
+    """``cfg.backbone`` with the model's own skeleton (``joints = "input"``) or mapped to ours."""
+    from adafuse.models.registry import load_backbone  # runtimes (TFLite, onnxruntime) are optional dependencies
 
-    return BlazePose(joint_names=joint_names)
+    joints = None if cfg.joints == "input" else OCCLUSION_PERSON
+    return load_backbone(cfg.backbone, joints, num_threads=max(torch.get_num_threads(), 1))
 
 
-def _load_detector():
-    from adafuse.models.detector import (
-        PersonDetector,  # the TFLite runtime is an optional dependency
-    )
+def _load_detector(cfg: InferConfig):
+    """``cfg.detector``: BlazePose's person detector or a YOLOX / RTMDet ONNX (``adafuse.models.detector``)."""
+    from adafuse.models.detector import load_detector  # TFLite / onnxruntime are optional dependencies
 
-    return PersonDetector()
+    return load_detector(cfg.detector, num_threads=max(torch.get_num_threads(), 1))
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -594,7 +606,7 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
     changes: dict[str, Any] = {}
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
-                "joints"):
+                "joints", "backbone", "detector"):
         val = getattr(args, key, None)
         if val is not None:
             changes[key] = val

@@ -17,6 +17,7 @@ from adafuse.config import load_config
 from adafuse.config.train import FusionTrainConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
+from adafuse.eval.report import shown_path
 from adafuse.io.atomic import write_text_atomic
 from adafuse.io.export import write_json
 
@@ -70,8 +71,8 @@ def markdown(res: dict) -> str:
         "The weight net is shared over joints (one heatmap's appearance + its geometry across views), so it can be",
         "applied to joints it was never trained on. Two nets on the same data and backbone: one trained on all 15",
         f"joints, one on {len(res['train_joints'])} ({', '.join(res['train_joints'])}); both evaluated on every joint",
-        f"(data `{s.get('data')}` split `{s.get('split')}`, {res['frames']} frames, {s.get('views')} views, backbone",
-        f"`{s.get('backbone')}`). Made by `scripts/any-skeleton.sh`. MPJPE in mm, mean over the joints of each row.", "",
+        f"(data `{shown_path(s.get('data'))}` split `{s.get('split')}`, {res['frames']} frames, {s.get('views')} views, backbone",
+        f"`{shown_path(s.get('backbone'))}`). Made by `scripts/any-skeleton.sh`. MPJPE in mm, mean over the joints of each row.", "",
         head, rule, *rows, "",
         f"On the held-out joints the subset net's AdaFuse is {change} against the net trained on them.", "",
         "Per joint:", "", head, rule, *joints, ""])

@@ -59,7 +59,7 @@ def goals(results: dict) -> dict:
     return out
 
 
-def _shown(path: Any) -> Any:
+def shown_path(path: Any) -> Any:
     """A path as written in the report: relative to the working directory when inside it (portable docs)."""
     if not isinstance(path, str) or not Path(path).is_absolute():
         return path
@@ -77,8 +77,8 @@ def markdown(results: dict, plots: dict[str, str] | None = None) -> str:
     if s.get("backbone") == "gt-noisy":
         L += ["> **Backbone: `gt-noisy` pseudo-backbone** (Gaussian heatmaps at the true projections, occluded joints",
               "> displaced/weakened). NOT a trained network: these figures test the machinery, not the paper's claims.", ""]
-    L += [f"Data `{_shown(s.get('data'))}` split `{s.get('split')}`, {s.get('frames')} frames, {s.get('views')} views, "
-          f"{s.get('joints')} joints; backbone `{_shown(s.get('backbone'))}`; RANSAC threshold {s.get('ransac_threshold_px')} px; "
+    L += [f"Data `{shown_path(s.get('data'))}` split `{s.get('split')}`, {s.get('frames')} frames, {s.get('views')} views, "
+          f"{s.get('joints')} joints; backbone `{shown_path(s.get('backbone'))}`; RANSAC threshold {s.get('ransac_threshold_px')} px; "
           f"PCKh@{s.get('pckh_t')} with head length {100 * (s.get('pckh_head_fraction') or 0):.1f}% of the box width.", "",
           f"MPJPE: {s.get('mpjpe')}.", "", _weight_rule(s.get("view_weights")), ""]
     m = results.get("methods", {})

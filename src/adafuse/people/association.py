@@ -12,11 +12,13 @@ Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's 
    cross pairs is below ``max_px`` (cycle consistency: every pair of views must agree, not just the edge taken).
 3. **Triangulation check.** Each group of >= 2 views is triangulated (weighted DLT); while a group has >= 3 views
    and the view that the other views explain worst (its median held-out reprojection error) is further than
-   ``reject_px``, that view is dropped. Pairs whose fit is worse than ``reject_px``, and groups whose 3D joints are
+   ``reject_px``, or than ``outlier_ratio`` times the median held-out error of the group's other views (never
+   less than ``max_px``), that view is dropped. Pairs whose fit is worse than ``reject_px``, and groups whose 3D joints are
    not of a person's size (``max_extent_m``), are dissolved.
 4. **Re-attachment and re-joining.** A candidate left alone is given, one view at a time by optimal assignment, to the group
    not yet seen in its view whose 3D joints project onto it within ``max_px`` (mean over its joints); two groups
-   with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again.
+   with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again, so a
+   re-attached candidate or a joined group passes the same held-out checks as the groups first formed.
 
 Nothing assumes that every camera sees every person, nor the number of people. A person seen by one camera only
 cannot be placed in 3D and is not returned.
@@ -74,11 +76,14 @@ class Associator:
             distances to their median point, metres; a standing adult's is about 1.5 m, 1.8 m lying) is not a
             person: false detections that agree by chance, e.g. passers-by close to cameras that look at one
             point, triangulate as a giant. None: no check.
+        outlier_ratio: in a group of >= 3 views, a view whose held-out error exceeds this many times the median
+            held-out error of the group's other views (and ``max_px``) is dropped even below ``reject_px``: a false
+            detection that fits far worse than the person's other views. None: ``reject_px`` only.
     """
 
     def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
                  reject_px: float | None = None, min_joints: int = 3, min_views: int = 2,
-                 max_extent_m: float | None = 2.4):
+                 max_extent_m: float | None = 2.4, outlier_ratio: float | None = 4.0):
         if cams.K.dim() != 3:
             raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
         if cams.shape[0] < 2:
@@ -90,6 +95,9 @@ class Associator:
                                f"{self.max_px}, {self.reject_px}, {min_views}, {min_joints}")
         self.min_confidence, self.min_joints, self.min_views = float(min_confidence), int(min_joints), int(min_views)
         self.max_extent_m = None if max_extent_m is None else float(max_extent_m)
+        self.outlier_ratio = np.inf if outlier_ratio is None else float(outlier_ratio)
+        if not self.outlier_ratio > 1:
+            raise AdafuseError(f"need outlier_ratio > 1 (or None), got {outlier_ratio}")
         self.cams = cams.to(dtype=torch.float64)
         # points are undistorted once per frame; triangulation then uses the same cameras without distortion
         self.linear = self.cams.without_distortion()
@@ -209,7 +217,7 @@ class Associator:
                     out = np.array([med[pos + 1 + k, view[n]] for k, n in enumerate(mem)])
                     out = np.nan_to_num(out, nan=np.inf)
                     worst = int(np.argmax(out))
-                    if out[worst] <= self.reject_px:
+                    if out[worst] <= self._outlier_limit(np.delete(out, worst)):
                         if plausible[pos]:
                             kept.append((mem, X[pos], med[pos]))
                     else:
@@ -230,6 +238,20 @@ class Associator:
         if not kept:
             return [], np.zeros((0, pts.shape[1], 3)), np.zeros((0, self.V))
         return [k[0] for k in kept], np.stack([k[1] for k in kept]), np.stack([k[2] for k in kept])
+
+    def _outlier_limit(self, others: np.ndarray) -> float:
+        """The largest held-out error (pixels) a view of a group may have, given its other views' held-out errors
+        ``others`` (n,): ``reject_px``, or less when the others fit much better: ``outlier_ratio`` times their
+        median, but never below ``max_px``.
+
+        A false detection that agrees by chance with a person along the epipolar lines of every view (e.g. a
+        passer-by close to one camera, on that person's rays) can stay under ``reject_px`` while the person's true
+        views fit each other far better; measured against them it stands out. The other views' held-out errors
+        scale with the rig's own errors (calibration, detector), so a camera that is worse than the others for
+        every person (cam03 of Pose2Sim's trials: about 2-3 times the others' held-out error) is kept.
+        """
+        ref = float(np.median(others)) if len(others) else np.inf
+        return min(self.reject_px, max(self.max_px, self.outlier_ratio * ref))
 
     def _plausible(self, X: np.ndarray) -> np.ndarray:
         """(G,) bool: the triangulated joints X (G, K, 3) have a person's size (``max_extent_m``)."""

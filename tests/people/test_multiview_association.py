@@ -66,6 +66,25 @@ def test_false_detections_never_take_a_true_persons_place(seed, blob):
         assert (np.asarray(extra) >= 0).sum() <= 3
 
 
+def test_a_ghost_on_a_persons_rays_that_fits_far_worse_than_the_persons_views_is_not_kept():
+    # found by the property above (seed 1024, blob False): view 5 misses the person seen as candidate 0 in view 0,
+    # and one of view 5's false detections (a passer-by close to that camera) agrees with that person's five other
+    # views along their epipolar lines. Its held-out error, about 56 px, is under reject_px (60 px) but several
+    # times that of the person's other views.
+    seed = 1024
+    rng = np.random.default_rng(seed)
+    cams = ring_cameras(6, seed=seed)
+    cands, truth = detections(cams, place_people(4, rng), rng, p_missing_view=0.1, n_false=2, blob=False)
+    (p,) = np.flatnonzero(truth[5] < 0)
+    assert truth[0, p] == 0 and len(cands[5]) == 5  # the scene the property found: 3 people and 2 ghosts in view 5
+    assert _found(associate(cands, cams)) == _truth_people(truth)
+    # with the fixed threshold only, a false detection takes view 5 of that person
+    loose = associate(cands, cams, outlier_ratio=None)
+    ghost = next(q for q in loose if q.indices[0] == truth[0, p])
+    assert ghost.indices[5] >= 0 and ghost.indices[5] not in truth[5]
+    assert ghost.reprojection_error[5] > 4 * np.nanmedian(ghost.reprojection_error[:5])
+
+
 def test_triangulated_joints_are_near_the_truth():
     rng = np.random.default_rng(3)
     cams = ring_cameras(6)
@@ -145,6 +164,8 @@ def test_bad_input_is_rejected():
         Associator(cams[:1])
     with pytest.raises(AdafuseError, match="max_px"):
         Associator(cams, max_px=-1)
+    with pytest.raises(AdafuseError, match="outlier_ratio"):
+        Associator(cams, outlier_ratio=0.5)
 
 
 

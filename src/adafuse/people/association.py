@@ -12,9 +12,9 @@ Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's 
    cross pairs is below ``max_px`` (cycle consistency: every pair of views must agree, not just the edge taken).
 3. **Triangulation check.** Each group of >= 2 views is triangulated (weighted DLT); while a group has >= 3 views
    and the view that the other views explain worst (its median held-out reprojection error) is further than
-   ``reject_px``, or than ``outlier_ratio`` times the median held-out error of the group's other views (never
-   less than ``max_px``), that view is dropped. Pairs whose fit is worse than ``reject_px``, and groups whose 3D joints are
-   not of a person's size (``max_extent_m``), are dissolved.
+   ``reject_px`` (or, with >= 4 views, than ``max_px`` and ``outlier_ratio`` times the median held-out error of
+   the other views among themselves, without it), that view is dropped. Pairs whose fit is worse than
+   ``reject_px``, and groups whose 3D joints are not of a person's size (``max_extent_m``), are dissolved.
 4. **Re-attachment and re-joining.** A candidate left alone is given, one view at a time by optimal assignment, to the group
    not yet seen in its view whose 3D joints project onto it within ``max_px`` (mean over its joints); two groups
    with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again, so a
@@ -76,14 +76,15 @@ class Associator:
             distances to their median point, metres; a standing adult's is about 1.5 m, 1.8 m lying) is not a
             person: false detections that agree by chance, e.g. passers-by close to cameras that look at one
             point, triangulate as a giant. None: no check.
-        outlier_ratio: in a group of >= 3 views, a view whose held-out error exceeds this many times the median
-            held-out error of the group's other views (and ``max_px``) is dropped even below ``reject_px``: a false
-            detection that fits far worse than the person's other views. None: ``reject_px`` only.
+        outlier_ratio: in a group of >= 4 views, the view the others explain worst is dropped even under
+            ``reject_px`` when its held-out error exceeds ``max_px`` and this many times the median held-out error
+            of the other views among themselves (without it): a false detection that fits far worse than the
+            person's true views. None: ``reject_px`` only.
     """
 
     def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
                  reject_px: float | None = None, min_joints: int = 3, min_views: int = 2,
-                 max_extent_m: float | None = 2.4, outlier_ratio: float | None = 4.0):
+                 max_extent_m: float | None = 2.4, outlier_ratio: float | None = 6.0):
         if cams.K.dim() != 3:
             raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
         if cams.shape[0] < 2:
@@ -189,8 +190,9 @@ class Associator:
 
     def _prune(self, pts, conf, view, groups):
         """Drop the view of each group (of >= 3 views) that the others explain worst, while its held-out error
-        exceeds ``reject_px``; a pair whose fit is worse than ``reject_px`` is dissolved (its candidates go back to
-        the pool).
+        exceeds ``reject_px`` (or, in a group of >= 4 views, ``max_px`` and ``outlier_ratio`` times the held-out
+        errors of the other views among themselves: ``_outliers``); a pair whose fit is worse than ``reject_px``
+        is dissolved (its candidates go back to the pool).
 
         Each round triangulates the groups and every group with one view held out, in one call; the fit without
         the dropped view is then at hand (usually one round for the whole frame). The held-out error is what makes
@@ -211,23 +213,33 @@ class Associator:
                     held += mem
             X, med = self._fit(pts, conf, view, variants, held)
             plausible = self._plausible(X)
-            nxt, pos = [], 0
-            for mem in todo:
+            worst, drop, suspects, pos = {}, {}, [], 0
+            for g, mem in enumerate(todo):
                 if len(mem) >= 3:
-                    out = np.array([med[pos + 1 + k, view[n]] for k, n in enumerate(mem)])
-                    out = np.nan_to_num(out, nan=np.inf)
-                    worst = int(np.argmax(out))
-                    if out[worst] <= self._outlier_limit(np.delete(out, worst)):
+                    out = np.nan_to_num(np.array([med[pos + 1 + k, view[n]] for k, n in enumerate(mem)]), nan=np.inf)
+                    w = int(np.argmax(out))
+                    worst[g], drop[g] = (w, out[w]), out[w] > self.reject_px
+                    if not drop[g] and len(mem) >= 4 and out[w] > self.max_px:
+                        suspects.append(g)
+                pos += 1 + len(mem) if len(mem) >= 3 else 1
+            for g, d in zip(suspects, self._outliers(pts, conf, view, [todo[g] for g in suspects],
+                                                     [worst[g] for g in suspects])):
+                drop[g] = d
+            nxt, pos = [], 0
+            for g, mem in enumerate(todo):
+                if len(mem) >= 3:
+                    if not drop[g]:
                         if plausible[pos]:
                             kept.append((mem, X[pos], med[pos]))
                     else:
-                        k = pos + 1 + worst
-                        sub = mem[:worst] + mem[worst + 1:]
+                        w = worst[g][0]
+                        k = pos + 1 + w
+                        sub = mem[:w] + mem[w + 1:]
                         if len(sub) >= 3:
                             nxt.append(sub)
                         elif np.nan_to_num(med[k, view[sub]], nan=np.inf).max() <= self.reject_px and plausible[k]:
                             err = med[k].copy()
-                            err[view[mem[worst]]] = np.nan
+                            err[view[mem[w]]] = np.nan
                             kept.append((sub, X[k], err))
                     pos += 1 + len(mem)
                 else:
@@ -239,19 +251,30 @@ class Associator:
             return [], np.zeros((0, pts.shape[1], 3)), np.zeros((0, self.V))
         return [k[0] for k in kept], np.stack([k[1] for k in kept]), np.stack([k[2] for k in kept])
 
-    def _outlier_limit(self, others: np.ndarray) -> float:
-        """The largest held-out error (pixels) a view of a group may have, given its other views' held-out errors
-        ``others`` (n,): ``reject_px``, or less when the others fit much better: ``outlier_ratio`` times their
-        median, but never below ``max_px``.
+    def _outliers(self, pts, conf, view, groups: list[list[int]], worst: list[tuple[int, float]]) -> list[bool]:
+        """Whether the worst view of each group (>= 4 views), (its position, its held-out error), is an outlier:
+        its held-out error is more than ``outlier_ratio`` times the median held-out error of the group's other
+        views, each held out from the fit of the rest without the worst one.
 
-        A false detection that agrees by chance with a person along the epipolar lines of every view (e.g. a
-        passer-by close to one camera, on that person's rays) can stay under ``reject_px`` while the person's true
-        views fit each other far better; measured against them it stands out. The other views' held-out errors
-        scale with the rig's own errors (calibration, detector), so a camera that is worse than the others for
-        every person (cam03 of Pose2Sim's trials: about 2-3 times the others' held-out error) is kept.
+        A false detection can agree by chance with a person along the epipolar lines of every view (a passer-by
+        close to one camera, on the person's rays) and stay under ``reject_px`` while the person's true views
+        explain each other far better. The reference leaves the suspect out, so it does not pull the other views'
+        errors up; it scales with the rig's own errors (calibration, detector noise), so a camera that is
+        somewhat worse than the others for everyone (cam03 of Pose2Sim's trials: up to 2.9 times, 35-44 px) is
+        kept.
         """
-        ref = float(np.median(others)) if len(others) else np.inf
-        return min(self.reject_px, max(self.max_px, self.outlier_ratio * ref))
+        if not groups or not np.isfinite(self.outlier_ratio):
+            return [False] * len(groups)
+        subs = [mem[:w] + mem[w + 1:] for mem, (w, _) in zip(groups, worst)]
+        variants = [s for s in subs for _ in s]
+        _, med = self._fit(pts, conf, view, variants, [n for s in subs for n in s])
+        out, pos = [], 0
+        for s, (_, err) in zip(subs, worst):
+            ref = np.array([med[pos + k, view[n]] for k, n in enumerate(s)])
+            pos += len(s)
+            ref = ref[np.isfinite(ref)]
+            out.append(bool(len(ref)) and err > self.outlier_ratio * float(np.median(ref)))
+        return out
 
     def _plausible(self, X: np.ndarray) -> np.ndarray:
         """(G,) bool: the triangulated joints X (G, K, 3) have a person's size (``max_extent_m``)."""

@@ -44,6 +44,9 @@ class PeopleConfig(Checked):
     max_px: largest mean symmetric epipolar distance (pixels) of two views of one person; None: 3 % of the mean
         image width.
     reject_px: largest median reprojection error (pixels) of a view of a person; None: twice ``max_px``.
+    outlier_ratio: a view of a person seen by >= 4 cameras is also dropped when its held-out error exceeds
+        ``max_px`` and this many times the other views' among themselves (a false detection that agrees with the
+        person by chance); None: ``reject_px`` only.
     min_views: a person must be seen by this many cameras in a frame to be placed in 3D there.
     track_max_distance: metres between a person and a track's constant-velocity prediction one frame on.
     track_max_missed: a person hidden for up to this many frames keeps the ID.
@@ -54,6 +57,7 @@ class PeopleConfig(Checked):
     select: str = "auto"
     max_px: float | None = limit(None, gt=0)
     reject_px: float | None = limit(None, gt=0)
+    outlier_ratio: float | None = limit(6.0, gt=1)
     min_views: int = limit(2, ge=2)
     track_max_distance: float = limit(0.5, gt=0)
     track_max_missed: int = limit(10, ge=0)

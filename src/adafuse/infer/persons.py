@@ -252,7 +252,7 @@ def track_people(cams: Cameras, candidates: Sequence[Sequence[np.ndarray]], cfg:
     """
     pc = cfg.people
     assoc = Associator(cams, min_confidence=cfg.min_confidence, max_px=pc.max_px, reject_px=pc.reject_px,
-                       min_views=pc.min_views)
+                       min_views=pc.min_views, outlier_ratio=pc.outlier_ratio)
     T, V = len(candidates), len(cams)
     K = next((c.shape[1] for frame in candidates for c in frame if c.ndim == 3 and c.shape[0]), 0)
     masked, found, roots, n_views, sizes = [], [], [], [], []

@@ -69,8 +69,8 @@ def test_false_detections_never_take_a_true_persons_place(seed, blob):
 def test_a_ghost_on_a_persons_rays_that_fits_far_worse_than_the_persons_views_is_not_kept():
     # found by the property above (seed 1024, blob False): view 5 misses the person seen as candidate 0 in view 0,
     # and one of view 5's false detections (a passer-by close to that camera) agrees with that person's five other
-    # views along their epipolar lines. Its held-out error, about 56 px, is under reject_px (60 px) but several
-    # times that of the person's other views.
+    # views along their epipolar lines. Its held-out error, about 56 px, is under reject_px (60 px) but about 17
+    # times that of the person's other views among themselves (about 3 px).
     seed = 1024
     rng = np.random.default_rng(seed)
     cams = ring_cameras(6, seed=seed)
@@ -83,6 +83,25 @@ def test_a_ghost_on_a_persons_rays_that_fits_far_worse_than_the_persons_views_is
     ghost = next(q for q in loose if q.indices[0] == truth[0, p])
     assert ghost.indices[5] >= 0 and ghost.indices[5] not in truth[5]
     assert ghost.reprojection_error[5] > 4 * np.nanmedian(ghost.reprojection_error[:5])
+
+
+def test_a_camera_somewhat_worse_than_the_others_for_everyone_keeps_its_views():
+    # Pose2Sim's cam03: its true views reach 35-44 px held-out, up to 2.9 times the other views' among themselves.
+    # Here every camera has 8 px noise and one 22 px: the outlier check must not drop that camera's views (the
+    # groups are those of reject_px alone), while a much stricter ratio would.
+    same, stricter = [], []
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        cams = ring_cameras(4 + seed % 3, seed=seed)
+        cands, truth = detections(cams, place_people(2, rng, min_gap=1.2), rng, noise_px=8.0)
+        v = seed % len(cands)
+        cands[v] = cands[v] + np.concatenate([rng.normal(0, 22.0, cands[v][..., :2].shape),
+                                              np.zeros(cands[v][..., 2:].shape)], -1)
+        loose = _found(associate(cands, cams, outlier_ratio=None))
+        same.append(_found(associate(cands, cams)) == loose)
+        stricter.append(_found(associate(cands, cams, outlier_ratio=2.0)) == loose)
+    assert all(same)
+    assert not all(stricter)
 
 
 def test_triangulated_joints_are_near_the_truth():

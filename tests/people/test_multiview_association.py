@@ -85,6 +85,20 @@ def test_a_ghost_on_a_persons_rays_that_fits_far_worse_than_the_persons_views_is
     assert ghost.reprojection_error[5] > 4 * np.nanmedian(ghost.reprojection_error[:5])
 
 
+@pytest.mark.parametrize("seed, blob", [(454, False), (490, False), (271, True)])
+def test_a_true_view_paired_with_a_false_detection_goes_back_to_its_person(seed, blob):
+    # found by the property: a true candidate and a false detection of another view agree best (two views always
+    # agree along their epipolar lines), so the pair forms first and keeps the true view from its person, who is
+    # seen by >= 4 other views (one candidate per view per person)
+    rng = np.random.default_rng(seed)
+    cams = ring_cameras(6, seed=seed)
+    cands, truth = detections(cams, place_people(4, rng), rng, p_missing_view=0.1, n_false=2, blob=blob)
+    found = set(_found(associate(cands, cams)))
+    assert set(_truth_people(truth)) <= found
+    for extra in map(np.asarray, found - set(_truth_people(truth))):  # made of false detections only
+        assert not any(((extra >= 0) & (extra == truth[:, p])).any() for p in range(truth.shape[1]))
+
+
 def test_a_camera_somewhat_worse_than_the_others_for_everyone_keeps_its_views():
     # Pose2Sim's cam03: its true views reach 35-44 px held-out, up to 2.9 times the other views' among themselves.
     # Here every camera has 8 px noise and one 22 px: the outlier check must not drop that camera's views (the

@@ -15,8 +15,9 @@ Method (ours; the ideas come from Pose2Sim's ray-affinity association, MVPose's 
    ``reject_px`` (or, with >= 4 views, than ``max_px`` and ``outlier_ratio`` times the median held-out error of
    the other views among themselves, without it), that view is dropped. Pairs whose fit is worse than
    ``reject_px``, and groups whose 3D joints are not of a person's size (``max_extent_m``), are dissolved.
-4. **Re-attachment and re-joining.** A candidate left alone is given, one view at a time by optimal assignment, to the group
-   not yet seen in its view whose 3D joints project onto it within ``max_px`` (mean over its joints); two groups
+4. **Re-attachment and re-joining.** A candidate left alone (or in a pair, to a group of >= 3 views) is given, one
+   view at a time by optimal assignment, to the group not yet seen in its view whose 3D joints project onto it
+   within ``max_px`` (mean over its joints); two groups
    with disjoint views whose cross pairs agree are joined (a person split by step 3); then step 3 again, so a
    re-attached candidate or a joined group passes the same held-out checks as the groups first formed.
 
@@ -289,17 +290,25 @@ class Associator:
         return ~(2 * p90 > self.max_extent_m)
 
     def _reattach(self, pts, conf, view, groups, X) -> tuple[list[list[int]], bool]:
-        """Give free candidates to groups not seen in their view whose projection fits (one assignment per view)."""
+        """Give free candidates to groups not seen in their view whose projection fits (one assignment per view).
+
+        A candidate of a pair may also go to a group of >= 3 views it fits (the pair is then dissolved): two views
+        always agree along their epipolar lines, so a true view that paired with a false detection first (the
+        cheapest edge) and was kept from its person by it (one candidate per view) is given back to the person
+        that more views see.
+        """
         taken = {n for mem in groups for n in mem}
-        free = np.array([n for n in range(len(view)) if n not in taken], np.int64)
-        if not len(free) or not groups:
+        pair_of = {n: g for g, mem in enumerate(groups) if len(mem) == 2 for n in mem}
+        loose = np.array([n for n in range(len(view)) if n not in taken or n in pair_of], np.int64)
+        if not len(loose) or not groups:
             return groups, False
         proj = self.linear.project(torch.from_numpy(X)[:, None]).numpy()  # (G, V, K, 2) undistorted pixels
+        size = np.array([len(m) for m in groups])
         changed = False
         groups = [list(m) for m in groups]
-        for v in np.unique(view[free]):
-            fv = free[view[free] == v]
-            gv = [g for g, mem in enumerate(groups) if v not in view[mem]]
+        for v in np.unique(view[loose]):
+            fv = loose[view[loose] == v]
+            gv = [g for g, mem in enumerate(groups) if mem and v not in view[mem]]
             if not gv:
                 continue
             d = np.linalg.norm(proj[gv, v][:, None] - pts[fv][None], axis=-1)  # (g, f, K)
@@ -307,12 +316,17 @@ class Associator:
             with np.errstate(invalid="ignore", divide="ignore"):
                 c = (w * np.nan_to_num(d)).sum(-1) / w.sum(-1)
             c = np.where((w > 0).sum(-1) >= self.min_joints, c, np.inf)
+            paired = np.array([n in pair_of for n in fv.tolist()])
+            c = np.where(paired[None] & (size[gv] < 3)[:, None], np.inf, c)  # a pair's view only to a larger group
             rows, cols = linear_sum_assignment(np.where(np.isfinite(c), c, 1e12))
             for r, k in zip(rows, cols):
                 if c[r, k] < self.max_px:
-                    groups[gv[r]].append(int(fv[k]))
+                    n = int(fv[k])
+                    if n in pair_of:
+                        groups[pair_of[n]] = []  # dissolved: its other candidate is free
+                    groups[gv[r]].append(n)
                     changed = True
-        return groups, changed
+        return [m for m in groups if m], changed
 
     # ---- the frame ------------------------------------------------------------------------------------------
     def __call__(self, candidates: Sequence[np.ndarray]) -> list[Person]:

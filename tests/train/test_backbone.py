@@ -124,3 +124,44 @@ def test_resume_takes_the_schedule_from_the_config(tmp_path, toy_data):
     train(shorter, resume=True, datasets=toy_data, progress=False)
     lrs = [h["lr"] for h in load(tmp_path / "run" / "last.pt")["history"]]
     assert lrs == pytest.approx([3e-3, 3e-4, 3e-5])
+
+
+def test_init_matching_starts_an_fpn_from_a_simplebaseline_trunk(tmp_path, toy_data):
+    from adafuse.models.simplebaseline import PoseResNet
+    from adafuse.train.backbone import init_matching
+
+    src = PoseResNet(18, 15, width=8, deconv_channels=16)
+    cfg = tiny_cfg(tmp_path / "r", model=ModelConfig(arch="fpn", depth=18, width=8, decoder_channels=8))
+    from adafuse.models.simplebaseline import build_network
+
+    fpn = build_network(cfg)
+    n = init_matching(fpn, src.state_dict())
+    trunk = {k: v for k, v in src.state_dict().items() if k.startswith("backbone.")}
+    assert n == len(trunk) + 1  # and head.bias: the same name and shape (15,) in both networks
+    for k, v in trunk.items():
+        assert torch.equal(fpn.state_dict()["trunk." + k[len("backbone."):]], v), k
+    with pytest.raises(AdafuseError, match="init"):
+        init_matching(fpn, {"nothing": torch.zeros(3)})
+
+
+def test_augmented_fpn_run_trains_and_resumes(tmp_path, toy_data):
+    from adafuse.config.backbone import AugmentConfig
+    from adafuse.train.backbone import batch_targets
+
+    aug = AugmentConfig(half_body_prob=0.5, color=0.3, occluder_prob=0.5)
+    model = ModelConfig(arch="fpn", depth=18, width=8, decoder_channels=8)
+    cfg = tiny_cfg(tmp_path / "run", epochs=2, model=model, augment=aug)
+    batch = {k: torch.stack([torch.as_tensor(toy_data[0][i][k]) for i in range(2)])
+             for k in ("images", "joints_2d", "in_image", "occluded", "box")}
+    a = batch_targets(cfg, batch, torch.Generator().manual_seed(0), augment=True)
+    b = batch_targets(cfg, batch, torch.Generator().manual_seed(0), augment=True)
+    plain = batch_targets(cfg, batch, torch.Generator().manual_seed(0), augment=False)
+    assert all(torch.equal(x, y) for x, y in zip(a, b)) and not torch.equal(a[0], plain[0])
+    train(cfg, datasets=toy_data, progress=False)
+    part = tiny_cfg(tmp_path / "part", epochs=1, model=model, augment=aug)
+    train(part, datasets=toy_data, progress=False)
+    train(dataclasses.replace(part, epochs=2), resume=True, datasets=toy_data, progress=False)
+    x, y = load(tmp_path / "run" / "last.pt"), load(tmp_path / "part" / "last.pt")
+    for k in x["model"]:
+        assert torch.equal(x["model"][k], y["model"][k]), k
+    assert SimpleBaseline.from_checkpoint(tmp_path / "run" / "model.pt").heatmap_size == (16, 16)

@@ -6,6 +6,9 @@ network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBasel
 does not depend on them), without the test-time flip, and the shipped setting with it (an option: the crops and
 their mirror images in one batch, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached)
 through ai-edge-litert. The goal is the pretrained model at <= 30 ms per view on this 2-core CPU.
+
+Candidates for a 64 x 64 heatmap backbone from 256 px crops (issue 16; not with ``--quick``), random weights:
+``candidate_<name>_ms_per_view`` for each of ``CANDIDATES`` (the goal there: <= 25 ms per view for the shipped one).
 """
 
 from __future__ import annotations
@@ -17,6 +20,27 @@ import time
 import torch
 
 GOAL_MS = 30.0
+GOAL_HR64_MS = 25.0
+
+# name -> ModelConfig fields, all at 256 px crops -> 64 x 64 heatmaps
+CANDIDATES: dict[str, dict] = {
+    "simplebaseline_r18": dict(arch="simplebaseline", depth=18, width=64, deconv_channels=256),
+    "simplebaseline_r18_w32": dict(arch="simplebaseline", depth=18, width=32, deconv_channels=128),
+    "fpn_r18": dict(arch="fpn", trunk="resnet", depth=18, width=64, decoder_channels=64),
+    "fpn_r18_w32": dict(arch="fpn", trunk="resnet", depth=18, width=32, decoder_channels=64),
+    "fpn_r18_w32_c32": dict(arch="fpn", trunk="resnet", depth=18, width=32, decoder_channels=32),
+    "fpn_mobilenet": dict(arch="fpn", trunk="mobilenet", width=32, decoder_channels=64),
+    "fpn_mobilenet_c32": dict(arch="fpn", trunk="mobilenet", width=32, decoder_channels=32),
+}
+
+
+def candidate_network(name: str):
+    """The random-weight network of candidate ``name`` (``CANDIDATES``), in eval mode."""
+    from adafuse.config.backbone import BackboneConfig, ModelConfig
+    from adafuse.models.simplebaseline import build_network
+
+    cfg = BackboneConfig(model=ModelConfig(num_joints=15, **CANDIDATES[name]))
+    return build_network(cfg).eval()
 
 
 def _time(fn, repeats: int) -> float:
@@ -52,6 +76,12 @@ def run(args: argparse.Namespace) -> dict:
             flip = SimpleBaseline(net, (size, size), flip_test=True)
             out["simplebaseline_flip_ms_per_view"] = _time(lambda: flip.predict(images, boxes), repeats) / V
             out["ratio_flip_to_plain"] = out["simplebaseline_flip_ms_per_view"] / out[f"{key}_ms_per_view"]
+    if not quick:
+        out["goal_hr64_ms_per_view"] = GOAL_HR64_MS
+        for name in CANDIDATES:
+            bb = SimpleBaseline(candidate_network(name), (256, 256), flip_test=False)
+            out[f"candidate_{name}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+            out[f"candidate_{name}_params_m"] = sum(p.numel() for p in bb.net.parameters()) / 1e6
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

@@ -13,9 +13,14 @@ from adafuse.errors import ConfigError
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """The network: ResNet ``depth`` with base ``width``, ``num_deconv`` 4x4 stride-2 deconvolutions of
-    ``deconv_channels``, a 1x1 head to ``num_joints`` heatmaps."""
+    """The network. ``arch = "simplebaseline"``: ResNet ``depth`` with base ``width``, ``num_deconv`` 4x4 stride-2
+    deconvolutions of ``deconv_channels``, a 1x1 head to ``num_joints`` heatmaps. ``arch = "fpn"``
+    (``adafuse.models.fpn.PoseFPN``): a ``trunk`` (``resnet`` of ``depth`` / ``width``, or ``mobilenet`` of
+    ``width``) with a top-down decoder of ``decoder_channels`` to stride 4 (``num_deconv`` is ignored)."""
 
+    arch: str = "simplebaseline"
+    trunk: str = "resnet"
+    decoder_channels: int = 64
     depth: int = 50
     width: int = 64
     deconv_channels: int = 256
@@ -25,12 +30,17 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class AugmentConfig:
-    """Crop augmentation (one affine per view, see ``adafuse.models.crops.random_augmentation``)."""
+    """Crop augmentation: one affine per view (``adafuse.models.crops.random_augmentation``), and the pixel-level
+    and box ones of ``adafuse.models.augment`` (0 = off, and then no random draw, so older configs train as before)."""
 
     scale: float = 0.15  # scale 1 + N(0,1)*scale, clipped to [1-scale, 1+scale]
     rotation: float = 20.0  # degrees: N(0,1)*rotation clipped to +-2*rotation
     rotation_prob: float = 0.6
     shift: float = 0.05  # centre shift, uniform, as a fraction of the crop region
+    half_body_prob: float = 0.0  # per view: crop around the upper or lower body's joints instead (half_body_boxes)
+    color: float = 0.0  # brightness / contrast / saturation factors in 1 +- color (color_jitter)
+    occluder_prob: float = 0.0  # per crop: paste one synthetic occluder (paste_occluders)
+    occluder_size: tuple[float, float] = (0.15, 0.4)  # its width / height as fractions of the crop side
 
 
 @dataclass(frozen=True)
@@ -61,7 +71,7 @@ class BackboneConfig:
 
     model: ModelConfig = field(default_factory=ModelConfig)
     input_size: tuple[int, int] = (256, 256)  # (width, height) of the crops
-    heatmap_size: tuple[int, int] = (64, 64)  # must be input_size / 2**(5 - num_deconv)
+    heatmap_size: tuple[int, int] = (64, 64)  # must be input_size / stride (2**(5 - num_deconv); fpn: 4)
     sigma: float = 2.0  # target Gaussian sigma in heatmap pixels
     box_padding: float = 1.25
     supervise_occluded: bool = False  # the official code gives occluded joints weight 0 on Occlusion-Person
@@ -75,14 +85,17 @@ class BackboneConfig:
     decode: str = "taylor"  # heatmap decoding for validation: argmax, quarter, taylor, local
     data: DataConfig = field(default_factory=DataConfig)
     run_dir: str = "runs/backbone"
+    init: str = ""  # a checkpoint whose weights of the same names and shapes start a new run (e.g. a trained trunk)
 
     def __post_init__(self) -> None:
-        stride = 2 ** (5 - self.model.num_deconv)
+        if self.model.arch not in ("simplebaseline", "fpn"):
+            raise ConfigError(f"model.arch must be 'simplebaseline' or 'fpn', got {self.model.arch!r}")
+        stride = 4 if self.model.arch == "fpn" else 2 ** (5 - self.model.num_deconv)
         want = (self.input_size[0] // stride, self.input_size[1] // stride)
         if tuple(self.heatmap_size) != want or self.input_size[0] % stride or self.input_size[1] % stride:
             raise ConfigError(
                 f"heatmap_size {tuple(self.heatmap_size)} does not match input_size {tuple(self.input_size)} with "
-                f"{self.model.num_deconv} deconvolutions (stride {stride}): expected {want}"
+                f"model {self.model.arch!r} (stride {stride}): expected {want}"
             )
         if self.decode not in ("argmax", "quarter", "taylor", "local"):
             raise ConfigError(f"decode must be argmax, quarter, taylor or local, got {self.decode!r}")

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from adafuse.errors import ConfigError
+
 
 @dataclass(frozen=True)
 class RigConfig:
@@ -85,6 +87,29 @@ class SceneConfig:
 
 
 @dataclass(frozen=True)
+class RenderConfig:
+    """How the frames look (never what is annotated: joints, boxes, depth and occlusion labels do not depend on it).
+
+    Attributes:
+        msaa: multisample anti-aliasing samples for the RGB image (0: off). Depth and object ids are always
+            rendered without it, so occlusion labels are the same either way.
+        left_right_marks: different colours on the person's left and right side (shoes, sleeves, trouser legs)
+            and a front marker (a chest patch, dark eyes), so a network can tell left from right and front from
+            back.
+        lighting: ``varied`` (a tinted key light of random strength, a fill light and camera-side light drawn per
+            sequence) or ``fixed`` (one white key light, as datasets made before these options).
+    """
+
+    msaa: int = 4
+    left_right_marks: bool = True
+    lighting: str = "varied"
+
+
+# Datasets made before RenderConfig existed (their index.json has no "render" key) were rendered like this.
+LEGACY_RENDER = RenderConfig(msaa=0, left_right_marks=False, lighting="fixed")
+
+
+@dataclass(frozen=True)
 class GenerateConfig:
     """``adafuse generate`` settings.
 
@@ -103,6 +128,7 @@ class GenerateConfig:
         depth: also write depth maps (16-bit PNG, millimetres).
         rig: the camera rig.
         scene: the room and occluders.
+        render: how the frames look (anti-aliasing, left/right marks, lighting).
     """
 
     seed: int = 0
@@ -118,6 +144,13 @@ class GenerateConfig:
     depth: bool = False
     rig: RigConfig = field(default_factory=RigConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def __post_init__(self) -> None:
+        if self.render.msaa < 0 or self.render.msaa > 16:
+            raise ConfigError(f"render.msaa must be 0-16 samples, got {self.render.msaa}")
+        if self.render.lighting not in ("varied", "fixed"):
+            raise ConfigError(f"render.lighting must be 'varied' or 'fixed', got {self.render.lighting!r}")
 
 
 # Named rigs for ``--rig NAME`` (anything else is read as a TOML/YAML file of RigConfig fields).

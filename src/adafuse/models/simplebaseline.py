@@ -114,6 +114,14 @@ class ResNet(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         return self.stages(self.stem(x))
 
+    def features(self, x: Tensor) -> list[Tensor]:
+        """Each stage's output: strides 4, 8, 16, 32 (``width * 2**i * expansion`` channels)."""
+        out, x = [], self.stem(x)
+        for stage in self.stages:
+            x = stage(x)
+            out.append(x)
+        return out
+
 
 class PoseResNet(nn.Module):
     """SimpleBaseline network: (N, 3, H, W) float crops in [0, 1] -> (N, J, H/4, W/4) heatmaps.
@@ -178,7 +186,8 @@ def flip_test_heatmaps(net: nn.Module, crops: Tensor, flip_index: Sequence[int])
 
 
 class SimpleBaseline(Backbone):
-    """``Backbone`` around a ``PoseResNet``: crops each view by its box, runs the network, returns the affines.
+    """``Backbone`` around a heatmap network (``PoseResNet`` or ``PoseFPN``: ``net.head`` its last conv, ``net.stride``
+    its heatmap stride): crops each view by its box, runs the network, returns the affines.
 
     Args:
         net: the network (eval mode is set by ``predict``).
@@ -191,7 +200,7 @@ class SimpleBaseline(Backbone):
             NoFuse's 3D error grows (docs/backbones.md).
     """
 
-    def __init__(self, net: PoseResNet, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
+    def __init__(self, net: nn.Module, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
                  joint_names: Sequence[str] = OCCLUSION_PERSON, batch_size: int = 64, flip_test: bool = False) -> None:
         self.net = net
         if len(joint_names) != net.head.out_channels:
@@ -242,7 +251,12 @@ class SimpleBaseline(Backbone):
         return HeatmapOutput(hm.unflatten(0, (B, V)), affine)
 
 
-def build_network(cfg) -> PoseResNet:
-    """The ``PoseResNet`` of a ``BackboneConfig``."""
+def build_network(cfg) -> nn.Module:
+    """The network of a ``BackboneConfig``: ``PoseResNet`` (``model.arch = "simplebaseline"``) or
+    ``adafuse.models.fpn.PoseFPN`` (``"fpn"``); both map (N, 3, H, W) crops to (N, J, H/stride, W/stride)."""
     m = cfg.model
+    if m.arch == "fpn":
+        from adafuse.models.fpn import PoseFPN
+
+        return PoseFPN(m.trunk, m.num_joints, m.depth, m.width, m.decoder_channels)
     return PoseResNet(m.depth, m.num_joints, m.width, m.deconv_channels, m.num_deconv)

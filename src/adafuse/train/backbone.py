@@ -37,6 +37,8 @@ from torch import Tensor, nn
 from adafuse.config.backbone import BackboneConfig
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.errors import AdafuseError, ShapeError
+from adafuse.data.joints import OCCLUSION_PERSON
+from adafuse.models.augment import color_jitter, half_body_boxes, paste_occluders
 from adafuse.models.codec import encode
 from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap, random_augmentation
 from adafuse.models.evaluate import PCKhAccumulator, heatmaps_to_image, pckh_hits  # noqa: F401 (re-exported)
@@ -45,6 +47,10 @@ from adafuse.io.atomic import write_text_atomic
 from adafuse.train.checkpoint import load, save_atomic
 
 BATCH_KEYS = ("images", "joints_2d", "in_image", "occluded", "box")
+# half-body augmentation's halves (joint indices of OCCLUSION_PERSON)
+UPPER_BODY = tuple(OCCLUSION_PERSON.index(n) for n in ("belly", "neck", "lshoulder", "lelbow", "lwrist", "rshoulder",
+                                                       "relbow", "rwrist"))
+LOWER_BODY = tuple(OCCLUSION_PERSON.index(n) for n in ("root", "rhip", "rknee", "rankle", "lhip", "lknee", "lankle"))
 LOG_FIELDS = ("epoch", "lr", "train_loss", "steps", "val_pckh_visible", "val_pckh_occluded", "val_pckh_all",
               "val_median_px_visible", "seconds")
 
@@ -76,13 +82,37 @@ def batch_targets(cfg: BackboneConfig, batch: dict[str, Tensor], generator: torc
         scale, rot, shift = random_augmentation((B, V), a.scale, a.rotation, a.rotation_prob, a.shift, generator)
     else:
         scale = rot = shift = None
+    if augment and cfg.augment.half_body_prob > 0:
+        valid = batch["in_image"].bool() & ~batch["occluded"].bool()
+        boxes = half_body_boxes(j2d, valid, boxes, cfg.augment.half_body_prob, UPPER_BODY, LOWER_BODY, generator)
     crops, A = crop_boxes(images, boxes, cfg.input_size, cfg.box_padding, scale, rot, shift)
+    if augment:
+        flat = color_jitter(crops.flatten(0, 1), cfg.augment.color, generator)
+        flat = paste_occluders(flat, cfg.augment.occluder_prob, tuple(cfg.augment.occluder_size), generator)
+        crops = flat.unflatten(0, (B, V))
     A_hm = input_to_heatmap(cfg.input_size, cfg.heatmap_size, A.dtype) @ A
     target, inside = encode(apply_affine(A_hm, j2d), cfg.heatmap_size, cfg.sigma)
     weight = inside & batch["in_image"].bool()
     if not cfg.supervise_occluded:
         weight = weight & ~batch["occluded"].bool()
     return crops.flatten(0, 1), target.flatten(0, 1), weight.flatten(0, 1).float(), A_hm
+
+
+def init_matching(model: nn.Module, weights: dict[str, Tensor]) -> int:
+    """Copy into ``model`` every tensor of ``weights`` whose name and shape match, reading a SimpleBaseline's
+    ``backbone.`` prefix as ``trunk.`` (so a trained ``PoseResNet`` starts a ``PoseFPN`` of the same ResNet).
+
+    Returns:
+        the number of tensors copied (0 is an error: the checkpoint does not fit the network).
+    """
+    own = model.state_dict()
+    renamed = {("trunk." + k[len("backbone."):] if k.startswith("backbone.") and "trunk." + k[len("backbone."):] in own
+                else k): v for k, v in weights.items()}
+    fit = {k: v for k, v in renamed.items() if k in own and tuple(own[k].shape) == tuple(v.shape)}
+    if not fit:
+        raise AdafuseError("init: no weight of the checkpoint matches the network (names and shapes)")
+    model.load_state_dict(fit, strict=False)
+    return len(fit)
 
 
 def collate(samples: Sequence[dict[str, Any]]) -> dict[str, Tensor]:
@@ -248,6 +278,10 @@ def train(cfg: BackboneConfig, resume: bool = False, datasets: tuple[Any, Any] |
             print(f"resuming {run_dir}: {start} of {cfg.epochs} epochs done", flush=True)
     elif resume and d.main:
         print(f"no checkpoint in {run_dir}; starting a new run", flush=True)
+    if start == 0 and cfg.init:
+        n = init_matching(model, load(cfg.init)["model"])
+        if d.main:
+            print(f"initialised {n} of {len(model.state_dict())} tensors from {cfg.init}", flush=True)
     net = nn.parallel.DistributedDataParallel(model, device_ids=[d.device] if d.device.type == "cuda" else None) if d.world > 1 else model
 
     val_idx = list(range(d.rank, len(val_set), d.world))

@@ -191,3 +191,31 @@ def test_stats(dataset):
 def test_split_is_by_sequence_and_exact():
     seqs = generator.plan(GenerateConfig(frames=400, sequence_length=20))
     assert sum(s.split == "val" for s in seqs) == 5 and len(seqs) == 20
+
+
+def test_render_options_change_pixels_not_labels(dataset, tmp_path):
+    from adafuse.config.data import LEGACY_RENDER
+
+    root = tmp_path / "legacy"
+    generator.generate(dataclasses.replace(CFG, render=LEGACY_RENDER), root, progress=False)
+    a, b = _anns(dataset), _anns(root)
+    assert a == b  # joints, boxes and occlusion labels do not depend on how frames look
+    img = sorted(p for p in dataset.rglob("*.jpg"))[0]
+    assert img.read_bytes() != (root / img.relative_to(dataset)).read_bytes()
+
+
+def test_dataset_made_before_render_options_is_continued_as_rendered(tmp_path):
+    from adafuse.config.data import LEGACY_RENDER
+
+    root = tmp_path / "old"
+    generator.generate(dataclasses.replace(CFG, frames=4, render=LEGACY_RENDER), root, progress=False)
+    index = json.loads((root / "index.json").read_text())
+    del index["config"]["render"]  # as written before RenderConfig existed
+    (root / "index.json").write_text(json.dumps(index))
+    out = generator.generate(dataclasses.replace(CFG, frames=8), root, progress=False)  # default render: legacy kept
+    assert out["written"] == 4 and out["complete"]
+    want = tmp_path / "want"
+    generator.generate(dataclasses.replace(CFG, frames=8, render=LEGACY_RENDER), want, progress=False)
+    assert sorted(p.name for p in root.rglob("*.jpg")) == sorted(p.name for p in want.rglob("*.jpg"))
+    for p in sorted(want.rglob("*.jpg")):
+        assert p.read_bytes() == (root / p.relative_to(want)).read_bytes()

@@ -79,3 +79,24 @@ def test_mesh_body_frames_label_the_person():
         assert (d[vis] <= jc[..., 2][vis] + 1e-3).mean() > 0.97
     r.release()
     assert total > 100 and hits / total > 0.97
+
+
+def test_left_right_marks_keep_the_body_and_colour_the_left_side(assets):
+    plain = mesh_body.MeshBody(np.random.default_rng(11), assets=assets)
+    marked = mesh_body.MeshBody(np.random.default_rng(11), assets=assets, marks=True)
+    assert plain.shape == marked.shape
+    left_shoe = (assets.region == 3) & (assets.side > 0)
+    right_shoe = (assets.region == 3) & (assets.side < 0)
+    assert left_shoe.any() and right_shoe.any() and assets.front_mark.any() and assets.eyes.any()
+    np.testing.assert_array_equal(plain.color[right_shoe], marked.color[right_shoe])  # the right side as before
+    diff = np.abs(marked.color[left_shoe].mean(0) - marked.color[right_shoe].mean(0)).sum()
+    assert diff > 0.15  # the left shoe stands out
+    assert (marked.color[assets.eyes] < 0.1).all()
+
+
+def test_side_color_is_unlike_the_colour():
+    rng = np.random.default_rng(0)
+    for c in np.random.default_rng(1).uniform(0, 1, (20, 3)):
+        s = mesh_body.side_color(c, rng)
+        assert s.shape == (3,) and (s >= 0).all() and (s <= 1).all()
+        assert np.abs(s - c).sum() > 0.15

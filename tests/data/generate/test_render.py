@@ -64,3 +64,29 @@ def test_rig_render_shapes(renderer):
     rgb, depth, ids = renderer.render(cams)
     assert rgb.shape == (3, 64, 64, 3) and depth.shape == (3, 64, 64) and ids.shape == (3, 64, 64)
     assert ((ids == 1).sum((1, 2)) > 50).all()
+
+
+def test_msaa_smooths_edges_but_keeps_depth_and_ids():
+    from adafuse.data.generate.render import Lighting, random_lighting
+
+    cams = _cam()
+    m = box((0.1, 0.0, 1.0), (0.9, 0.4, 0.7), obj_id=5)
+    plain, aa = Renderer(64, 48), Renderer(64, 48, msaa=4)
+    try:
+        for r in (plain, aa):
+            r.upload(m)
+        rgb0, d0, i0 = plain.render(cams)
+        rgb1, d1, i1 = aa.render(cams)
+        assert np.array_equal(d0, d1) and np.array_equal(i0, i1)  # labels never depend on anti-aliasing
+        levels = lambda img: len(np.unique(img[0].reshape(-1, 3), axis=0))  # noqa: E731
+        assert levels(rgb1) > levels(rgb0)  # edge pixels get in-between values
+        # the default Lighting is the fixed light of the plain render call
+        _, d2, _ = plain.render(cams, lighting=Lighting())
+        assert np.array_equal(plain.render(cams, lighting=Lighting())[0], rgb0) and np.array_equal(d2, d0)
+        light = random_lighting(np.random.default_rng(1), (0.3, 0.2, 1.0), 0.35)
+        rgb3, d3, i3 = plain.render(cams, lighting=light)
+        assert not np.array_equal(rgb3, rgb0) and np.array_equal(d3, d0) and np.array_equal(i3, i0)
+        assert rgb3[0][i0[0] == 5].mean() > 20  # lit, not black
+    finally:
+        plain.release()
+        aa.release()

@@ -63,19 +63,27 @@ class CapsuleBody:
     of a joint is a few centimetres away: within the 0.30 m occlusion threshold).
     """
 
-    def __init__(self, rng: np.random.Generator, index: int = 0):
+    def __init__(self, rng: np.random.Generator, index: int = 0, marks: bool = False):
         self.name = f"capsule{index:03d}"
         self.thick = rng.uniform(0.85, 1.25)
         self.limb = rng.uniform(0.85, 1.15)
         skin, shirt, pants, shoes = skin_color(rng), cloth_color(rng), cloth_color(rng), cloth_color(rng) * 0.5
         self.short_sleeves = rng.uniform() < 0.5
         self.colors = dict(skin=skin, shirt=shirt, pants=pants, shoes=shoes)
+        # left/right marks (drawn last, so the other choices stay those of an unmarked body): the left shoe,
+        # upper arm and thigh in other colours
+        self.left = dict(self.colors)
+        if marks:
+            from .mesh_body import side_color
+
+            self.left.update(shoes=side_color(shoes, rng), shirt=side_color(shirt, rng), pants=side_color(pants, rng))
 
     def frames(self, pose: Pose) -> BodyFrames:
         j = pose.joints15()
         head = _local(pose, "neck", (0.0, 0.7, 0.0))
-        c = self.colors
+        c, cl = self.colors, self.left
         arm = c["skin"] if self.short_sleeves else c["shirt"]
+        arm_l = c["skin"] if self.short_sleeves else cl["shirt"]
         hand = {s: _local(pose, f"{s}_wrist", (0.0, -0.2, 0.0)) for s in ("right", "left")}
         heel = {s: _local(pose, f"{s}_ankle", (-0.15, -0.1, 0.0)) for s in ("right", "left")}
         toe = {s: _local(pose, f"{s}_ankle", (0.5, -0.1, 0.0)) for s in ("right", "left")}
@@ -88,12 +96,12 @@ class CapsuleBody:
             (j[:, 9], j[:, 12], 0.055 * t, c["shirt"]),  # shoulders
             (j[:, 8], head, 0.045 * t, c["skin"]),  # neck
             (head, head, 0.1 * np.ones(1), c["skin"]),  # head
-            (j[:, 1], j[:, 2], 0.07 * t * lm, c["pants"]), (j[:, 4], j[:, 5], 0.07 * t * lm, c["pants"]),
+            (j[:, 1], j[:, 2], 0.07 * t * lm, c["pants"]), (j[:, 4], j[:, 5], 0.07 * t * lm, cl["pants"]),
             (j[:, 2], j[:, 3], 0.052 * t * lm, c["pants"]), (j[:, 5], j[:, 6], 0.052 * t * lm, c["pants"]),
             (heel["right"], toe["right"], 0.03 * np.ones(1), c["shoes"]),
-            (heel["left"], toe["left"], 0.03 * np.ones(1), c["shoes"]),
-            (j[:, 12], j[:, 13], 0.045 * t * lm, c["shirt"]), (j[:, 9], j[:, 10], 0.045 * t * lm, c["shirt"]),
-            (j[:, 13], j[:, 14], 0.037 * t * lm, arm), (j[:, 10], j[:, 11], 0.037 * t * lm, arm),
+            (heel["left"], toe["left"], 0.03 * np.ones(1), cl["shoes"]),
+            (j[:, 12], j[:, 13], 0.045 * t * lm, c["shirt"]), (j[:, 9], j[:, 10], 0.045 * t * lm, cl["shirt"]),
+            (j[:, 13], j[:, 14], 0.037 * t * lm, arm), (j[:, 10], j[:, 11], 0.037 * t * lm, arm_l),
             (hand["right"], hand["right"], 0.042 * np.ones(1), c["skin"]),
             (hand["left"], hand["left"], 0.042 * np.ones(1), c["skin"]),
         ]
@@ -108,12 +116,12 @@ class CapsuleBody:
         return BodyFrames(j.astype(np.float64), mesh, self.name)
 
 
-def make_body(kind: str, rng: np.random.Generator, index: int = 0) -> Body:
-    """A random body of ``kind`` (``capsule`` or ``mesh``)."""
+def make_body(kind: str, rng: np.random.Generator, index: int = 0, marks: bool = False) -> Body:
+    """A random body of ``kind`` (``capsule`` or ``mesh``); ``marks``: left/right colours and a front marker."""
     if kind == "capsule":
-        return CapsuleBody(rng, index)
+        return CapsuleBody(rng, index, marks)
     if kind == "mesh":
         from .mesh_body import MeshBody
 
-        return MeshBody(rng, index)
+        return MeshBody(rng, index, marks=marks)
     raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")

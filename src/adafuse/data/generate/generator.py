@@ -27,7 +27,7 @@ import numpy as np
 from adafuse.io.atomic import write_bytes_atomic
 
 from adafuse.config.base import config_to_dict
-from adafuse.config.data import GenerateConfig
+from adafuse.config.data import LEGACY_RENDER, GenerateConfig, RenderConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
 
@@ -35,6 +35,7 @@ from . import motion
 from .body import make_body
 from .mesh import PERSON_ID, Mesh
 from .rigs import RigCameras, make_rig, project
+from .render import random_lighting
 from .scene import make_scene
 
 FORMAT = "adafuse-synthetic/1"
@@ -113,7 +114,7 @@ def setup_sequence(cfg: GenerateConfig, seq: SequencePlan) -> SequenceSetup:
     t = np.array([offset[0] - mean_xy[0], offset[1] - mean_xy[1], -motion.clip_floor_offset(clip_name)])
     # the full-length sequence always, so a shorter last sequence is a prefix of it (same scene and body)
     pose = full.transformed(R, t)
-    body = make_body(cfg.body, np.random.default_rng((cfg.seed, seq.index, 1)), seq.index)
+    body = make_body(cfg.body, np.random.default_rng((cfg.seed, seq.index, 1)), seq.index, cfg.render.left_right_marks)
     body_frames = body.frames(pose)
     center = np.zeros(3)
     cams = make_rig(cfg.rig, cfg.size, np.random.default_rng((cfg.seed, seq.index, 2)), center)
@@ -197,11 +198,13 @@ def render_sequence(cfg: GenerateConfig, seq: SequencePlan, root: Path, renderer
     st = setup_sequence(cfg, seq)
     cams = st.cams
     names = cams.names
+    light = None if cfg.render.lighting == "fixed" else random_lighting(
+        np.random.default_rng((cfg.seed, seq.index, 101)), st.scene.light_dir, st.scene.ambient)
     for k in todo:
         f = seq.first_frame + k
         body_mesh = st.body_frames.mesh(k)
         renderer.upload(Mesh.concat([st.scene.mesh, body_mesh]))
-        rgb, depth, ids = renderer.render(cams, st.scene.light_dir, st.scene.ambient)
+        rgb, depth, ids = renderer.render(cams, st.scene.light_dir, st.scene.ambient, light)
         joints = st.body_frames.joints[k]
         j2d, jc = project(cams, joints)
         in_image, occluded, dsample = occlusion_labels(j2d, jc, depth, cfg.occlusion_threshold)
@@ -284,13 +287,13 @@ def write_index(root: Path, cfg: GenerateConfig, seqs: list[SequencePlan], compl
     write_json_atomic(Path(root) / "index.json", index)
 
 
-def _init_worker(width: int, height: int) -> None:
+def _init_worker(width: int, height: int, msaa: int = 0) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .render import Renderer
 
     global _WORKER_RENDERER
-    _WORKER_RENDERER = Renderer(width, height)
+    _WORKER_RENDERER = Renderer(width, height, msaa=msaa)
 
 
 _WORKER_RENDERER = None
@@ -320,6 +323,9 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         old = json.loads(idx_path.read_text())
         old_cfg = dict(old.get("config", {}))
         old_cfg.pop("frames", None)
+        if "render" not in old_cfg and cfg.render == RenderConfig():  # made before render options: continue it as rendered
+            cfg = dataclasses.replace(cfg, render=LEGACY_RENDER)
+            old_cfg["render"] = config_to_dict(LEGACY_RENDER)
         new_cfg = _config_key(cfg)
         if old_cfg != new_cfg:
             diff = sorted(k for k in set(old_cfg) | set(new_cfg) if old_cfg.get(k) != new_cfg.get(k))
@@ -346,7 +352,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         # Interruption test: stop part-way through a sequence.
         from .render import Renderer
 
-        renderer = Renderer(W, H)
+        renderer = Renderer(W, H, msaa=cfg.render.msaa)
         for s in todo:
             if written >= max_frames:
                 break
@@ -356,7 +362,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
             bar.update(n)
         renderer.release()
     elif workers <= 1:
-        _init_worker(W, H)
+        _init_worker(W, H, cfg.render.msaa)
         for s in todo:
             n = render_sequence(cfg, s, root, _WORKER_RENDERER)
             written += n
@@ -365,7 +371,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(W, H)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(W, H, cfg.render.msaa)) as pool:
             for n in pool.imap_unordered(_work, [(cfg, s, str(root)) for s in todo]):
                 written += n
                 bar.update(n)

@@ -19,6 +19,7 @@ Ground-truth joints are the anny skeleton's joint centres (bone heads) posed the
 
 from __future__ import annotations
 
+import colorsys
 import os
 from dataclasses import dataclass
 from functools import lru_cache
@@ -127,6 +128,9 @@ class BodyAssets:
     bone_labels: tuple[str, ...]
     group_of_bone: np.ndarray  # (B,) index into _groups()
     region: np.ndarray  # (N,) 0 skin, 1 shirt, 2 pants, 3 shoes, 4 hair, 5 forearm, 6 shin
+    side: np.ndarray  # (N,) +1 the person's left, -1 right, 0 centre (from the dominant bone's .L / .R)
+    front_mark: np.ndarray  # (N,) bool: a patch on the chest's front (shirt)
+    eyes: np.ndarray  # (N,) bool: the eyes and the skin around them
 
 
 @lru_cache(maxsize=2)
@@ -171,8 +175,16 @@ def load_assets(path: str | None = None) -> BodyAssets:
     eye = heads[0, eye_b]
     hair = hs & ((v0[:, 2] > eye[2] + 0.03) | ((v0[:, 0] < eye[0] - 0.07) & (v0[:, 2] > eye[2] - 0.05)))
     region[hair] = 4
+    side = np.array([1 if n.endswith(".L") else -1 if n.endswith(".R") else 0 for n in labels], np.int8)[dominant]
+    # front marker: a patch on the upper chest (x forward, y left, z up), on the shirt, centred left-right
+    spine = np.isin(dominant, [labels.index(n) for n in labels if n.startswith("spine")]) & (region == 1)
+    chest_z = heads[0, labels.index("spine02")][2], heads[0, labels.index("neck01")][2] - 0.06
+    centre_x = np.median(v0[spine, 0]) if spine.any() else 0.0
+    front_mark = spine & (v0[:, 0] > centre_x) & (np.abs(v0[:, 1]) < 0.07) & (v0[:, 2] > chest_z[0]) & (v0[:, 2] < chest_z[1])
+    eye_centres = heads[0, [eye_b, labels.index("eye.R")]]
+    eyes = (np.linalg.norm(v0[:, None] - eye_centres[None], axis=2) < 0.018).any(1) & (region != 4)
     return BodyAssets(verts, heads, z["faces"].astype(np.int32), weights, indices, z["parents"].astype(np.int64),
-                      labels, gob, region)
+                      labels, gob, region, side, front_mark, eyes)
 
 
 def _min_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -199,13 +211,25 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 
 
+def side_color(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(3,) a colour clearly unlike ``color`` (3,) in [0, 1]: hue turned by a third to two thirds of the circle,
+    saturated and not dark, so the left side of a body stands out from its right side."""
+    h, _, v = colorsys.rgb_to_hsv(*np.clip(color, 0, 1))
+    return np.array(colorsys.hsv_to_rgb((h + rng.uniform(1 / 3, 2 / 3)) % 1.0, rng.uniform(0.55, 0.95),
+                                        float(np.clip(v + rng.uniform(0.2, 0.4) * (1 if v < 0.5 else -1), 0.3, 0.95))))
+
+
 class MeshBody:
     """A random anny body (one of the exported shapes) with random skin, hair and clothing colours.
 
+    With ``marks`` the left side wears other colours than the right one (shoe, sleeve, trouser leg; drawn by
+    ``side_color``), and the front a chest patch and dark eyes; they are drawn after every other random choice,
+    so a body with marks has the same shape, colours and motion as the one without.
     ``frames(pose)`` retargets the DeepMimic pose onto it (see the module docstring).
     """
 
-    def __init__(self, rng: np.random.Generator, index: int = 0, assets: BodyAssets | None = None):
+    def __init__(self, rng: np.random.Generator, index: int = 0, assets: BodyAssets | None = None,
+                 marks: bool = False):
         self.assets = assets or load_assets()
         A = self.assets
         self.shape = int(rng.integers(len(A.vertices)))
@@ -224,7 +248,30 @@ class MeshBody:
         pat[cloth] = shirt_pattern
         self.color2[cloth] = np.clip(shirt * rng.uniform(0.5, 0.85), 0, 1)
         self.pattern = pat
+        if marks:
+            self._mark(rng, palette, long_sleeves, long_pants)
         self._prepare()
+
+    def _mark(self, rng: np.random.Generator, palette: np.ndarray, long_sleeves: bool, long_pants: bool) -> None:
+        """Left/right colours and the front marker (see the class docstring)."""
+        A = self.assets
+        left = A.side > 0
+        shoe, sleeve, leg, patch = (side_color(palette[r], rng) for r in (3, 1, 2, 1))
+        upper_arm = np.isin(A.indices[np.arange(len(A.indices)), A.weights.argmax(1)],
+                            [b for b, n in enumerate(A.bone_labels) if n.startswith("upperarm")])
+        for sel, color in (
+            (A.region == 3, shoe),
+            ((A.region == 1) & upper_arm, sleeve),
+            ((A.region == 5) & long_sleeves, sleeve),
+            (A.region == 2, leg),  # the pelvis is centre (side 0): only the left thigh
+            ((A.region == 6) & long_pants, leg),
+        ):
+            sel = sel & left
+            self.color[sel] = self.color2[sel] = color
+            self.pattern[sel] = 0.0
+        self.color[A.front_mark] = self.color2[A.front_mark] = patch
+        self.pattern[A.front_mark] = 0.0
+        self.color[A.eyes] = self.color2[A.eyes] = np.array([0.05, 0.04, 0.04])
 
     def _prepare(self) -> None:
         A = self.assets

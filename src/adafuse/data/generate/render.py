@@ -4,6 +4,13 @@ Depth is the camera-frame z (metres, OpenCV camera), written by the fragment sha
 no depth-buffer linearisation is needed; 0 means nothing was drawn. Lens distortion is applied after rendering:
 a wider pinhole image is rendered and remapped (bilinear for RGB, nearest for depth and ids) so the images
 follow ``x_d = distort(x)`` exactly like ``Cameras.project``.
+
+Anti-aliasing (``msaa`` samples) applies to the RGB image only: it is rendered a second time into a multisampled
+framebuffer and resolved, while depth and ids come from the single-sample pass (averaging ids or depths across an
+edge would invent objects and depths), so the annotations are the same with and without it.
+
+Lighting (``Lighting``): a key light of some colour and strength, an optional fill light, a light from the camera
+side, and ambient; ``Lighting()`` is the fixed light of datasets made before lighting variety existed.
 """
 
 from __future__ import annotations
@@ -11,6 +18,8 @@ from __future__ import annotations
 import os
 
 import numpy as np
+
+from dataclasses import dataclass
 
 from adafuse.errors import MissingDependencyError
 
@@ -36,6 +45,10 @@ _FRAG = """
 uniform vec3 light_dir;   // towards the light, world
 uniform vec3 cam_pos;
 uniform float ambient;
+uniform vec3 light_color; // key light colour x strength
+uniform vec3 fill_dir;    // towards the fill light, world
+uniform float fill;       // fill light strength (0: none)
+uniform float cam_light;  // strength of the light from the camera side
 in vec3 v_world; in vec3 v_nrm; in vec3 v_col; in vec3 v_col2; in vec2 v_pat; in float v_id; in float v_z;
 layout(location = 0) out vec4 out_rgb;
 layout(location = 1) out vec2 out_zid;
@@ -52,7 +65,8 @@ void main() {
     vec3 base = mix(v_col, v_col2, m);
     float diff = max(dot(n, normalize(light_dir)), 0.0);
     float head = max(dot(n, to_cam), 0.0);
-    vec3 c = base * (ambient + 0.55 * diff + 0.25 * head);
+    float fdiff = max(dot(n, normalize(fill_dir)), 0.0);
+    vec3 c = base * (ambient + light_color * diff + cam_light * head + fill * fdiff);
     out_rgb = vec4(clamp(c, 0.0, 1.0), 1.0);
     out_zid = vec2(v_z, v_id + 1.0);
 }
@@ -73,6 +87,46 @@ def gl_projection(K: np.ndarray, W: int, H: int, near: float, far: float) -> np.
     return P
 
 
+@dataclass(frozen=True)
+class Lighting:
+    """The lights of a render; the defaults are the fixed light of datasets made before lighting variety.
+
+    Attributes:
+        direction: (3,) towards the key light, world (normalised by the shader).
+        ambient: ambient term.
+        color: (3,) key light colour times strength (0.55 white by default).
+        fill_direction: (3,) towards the fill light, world.
+        fill: fill light strength (0: none).
+        camera: strength of the light from the camera side (a headlight).
+    """
+
+    direction: tuple[float, float, float] = (0.3, 0.2, 1.0)
+    ambient: float = 0.35
+    color: tuple[float, float, float] = (0.55, 0.55, 0.55)
+    fill_direction: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    fill: float = 0.0
+    camera: float = 0.25
+
+
+def random_lighting(rng: np.random.Generator, direction, ambient: float) -> Lighting:
+    """Varied lighting around a scene's key light ``direction`` (3,) and ``ambient``: a warm to cool tint of random
+    strength, a fill light from a random side, a weaker or stronger camera-side light, ambient scaled by 0.6-1.3.
+    Total light stays within about 0.5-1.6x the fixed one, so nothing is black or blown out."""
+    temperature = rng.uniform(-1, 1)  # -1 warm (reddish), +1 cool (bluish)
+    tint = np.array([1 - 0.12 * temperature, 1.0, 1 + 0.15 * temperature])
+    key = rng.uniform(0.35, 0.8)
+    azimuth = rng.uniform(0, 2 * np.pi)
+    fill_dir = (np.cos(azimuth), np.sin(azimuth), rng.uniform(-0.2, 0.8))
+    return Lighting(
+        direction=tuple(float(x) for x in np.asarray(direction, np.float64)),
+        ambient=float(ambient * rng.uniform(0.6, 1.3)),
+        color=tuple(float(x) for x in key * tint / tint.mean()),
+        fill_direction=tuple(float(x) for x in fill_dir),
+        fill=float(rng.uniform(0.0, 0.3)),
+        camera=float(rng.uniform(0.1, 0.35)),
+    )
+
+
 def _context():
     os.environ.setdefault("LIBGL_ALWAYS_SOFTWARE", "1")
     try:
@@ -88,9 +142,10 @@ def _context():
 class Renderer:
     """Renders meshes into V cameras of one size. One OpenGL context per renderer (one per worker process)."""
 
-    def __init__(self, width: int, height: int, near: float = 0.05, far: float = 30.0):
+    def __init__(self, width: int, height: int, near: float = 0.05, far: float = 30.0, msaa: int = 0):
         self.mgl, self.ctx = _context()
         self.W, self.H, self.near, self.far = int(width), int(height), near, far
+        self.msaa = min(int(msaa), int(self.ctx.max_samples)) if msaa > 0 else 0
         self.prog = self.ctx.program(vertex_shader=_VERT, fragment_shader=_FRAG)
         self._fbos: dict[tuple[int, int], object] = {}
         self._vbo = None
@@ -106,6 +161,16 @@ class Renderer:
             depth = self.ctx.depth_renderbuffer((W, H))
             self._fbos[(W, H)] = self.ctx.framebuffer([rgb, zid], depth)
         return self._fbos[(W, H)]
+
+    def _msaa_fbos(self, W: int, H: int):
+        """(multisampled RGB framebuffer, single-sample one it is resolved into) of size W x H."""
+        key = (W, H, self.msaa)
+        if key not in self._fbos:
+            ms = self.ctx.framebuffer([self.ctx.renderbuffer((W, H), 4, samples=self.msaa)],
+                                      self.ctx.depth_renderbuffer((W, H), samples=self.msaa))
+            resolved = self.ctx.framebuffer([self.ctx.renderbuffer((W, H), 4)])
+            self._fbos[key] = (ms, resolved)
+        return self._fbos[key]
 
     def upload(self, mesh: Mesh) -> None:
         """Send a mesh (the whole scene of one frame) to the GPU."""
@@ -125,8 +190,10 @@ class Renderer:
         self._ibo.write(index)
         self._n_index = index.size
 
-    def render(self, cams: RigCameras, light_dir=(0.3, 0.2, 1.0), ambient: float = 0.35):
-        """Render the uploaded mesh into every camera.
+    def render(self, cams: RigCameras, light_dir=(0.3, 0.2, 1.0), ambient: float = 0.35,
+               lighting: Lighting | None = None):
+        """Render the uploaded mesh into every camera, lit by ``lighting`` (default: the fixed key light
+        ``light_dir`` with ``ambient``).
 
         Returns:
             rgb (V, H, W, 3) uint8, depth (V, H, W) float32 camera z in metres (0 = nothing), ids (V, H, W) int16
@@ -139,8 +206,10 @@ class Renderer:
         ids = np.full((V, H, W), -1, np.int16)
         self.ctx.enable(self.mgl.DEPTH_TEST)
         self.ctx.disable(self.mgl.CULL_FACE)
-        self.prog["light_dir"].value = tuple(float(x) for x in light_dir)
-        self.prog["ambient"].value = float(ambient)
+        light = lighting or Lighting(tuple(float(x) for x in light_dir), float(ambient))
+        for name, value in (("light_dir", light.direction), ("ambient", light.ambient), ("light_color", light.color),
+                            ("fill_dir", light.fill_direction), ("fill", light.fill), ("cam_light", light.camera)):
+            self.prog[name].value = value
         for v in range(V):
             distorted = bool(np.any(cams.dist[v] != 0))
             K = cams.K[v]
@@ -158,6 +227,13 @@ class Renderer:
             fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
             self._vao.render(self.mgl.TRIANGLES, vertices=self._n_index)
             img = np.frombuffer(fbo.read(components=3, attachment=0), np.uint8).reshape(rh, rw, 3)
+            if self.msaa:
+                ms, resolved = self._msaa_fbos(rw, rh)
+                ms.use()
+                ms.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+                self._vao.render(self.mgl.TRIANGLES, vertices=self._n_index)
+                self.ctx.copy_framebuffer(resolved, ms)
+                img = np.frombuffer(resolved.read(components=3), np.uint8).reshape(rh, rw, 3)
             zid = np.frombuffer(fbo.read(components=2, attachment=1, dtype="f4"), np.float32).reshape(rh, rw, 2)
             if distorted:
                 import cv2

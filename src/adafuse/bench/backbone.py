@@ -8,7 +8,10 @@ their mirror images in one batch, ``simplebaseline_flip_ms_per_view``); BlazePos
 through ai-edge-litert. The goal is the pretrained model at <= 30 ms per view on this 2-core CPU.
 
 Candidates for a 64 x 64 heatmap backbone from 256 px crops (issue 16; not with ``--quick``), random weights:
-``candidate_<name>_ms_per_view`` for each of ``CANDIDATES`` (the goal there: <= 25 ms per view for the shipped one).
+``candidate_<name>_ms_per_view`` for each of ``CANDIDATES`` (the goal there: <= 25 ms per view for the shipped one),
+``candidate_<name>_cpu_ms_per_view`` the same in CPU time (robust to other load on a shared CPU), and
+``candidate_<name>_train_cpu_ms_per_crop``: the CPU time of one training step (forward, MSE on 64 x 64 targets, backward, Adam) on a
+batch of ``TRAIN_BATCH`` crops, divided by the batch: what a CPU-hour of training buys.
 """
 
 from __future__ import annotations
@@ -34,6 +37,27 @@ CANDIDATES: dict[str, dict] = {
 }
 
 
+TRAIN_BATCH = 8
+
+
+def train_step_ms(net, repeats: int) -> float:
+    """Median CPU ms of one training step of ``net`` on ``TRAIN_BATCH`` random 256 x 256 crops (train mode)."""
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    x = torch.rand(TRAIN_BATCH, 3, 256, 256)
+    target = torch.rand(TRAIN_BATCH, net.head.out_channels, 64, 64)
+
+    def step():
+        opt.zero_grad()
+        loss = ((net(x) - target) ** 2).mean()
+        loss.backward()
+        opt.step()
+
+    ms = _time(step, repeats, time.process_time)
+    net.eval()
+    return ms
+
+
 def candidate_network(name: str):
     """The random-weight network of candidate ``name`` (``CANDIDATES``), in eval mode."""
     from adafuse.config.backbone import BackboneConfig, ModelConfig
@@ -43,13 +67,15 @@ def candidate_network(name: str):
     return build_network(cfg).eval()
 
 
-def _time(fn, repeats: int) -> float:
+def _time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median ms of ``fn()`` after one warm-up call; ``clock=time.process_time`` measures this process's CPU time
+    (all its threads), which other processes on a shared CPU do not inflate."""
     fn()  # warm-up (allocations, XNNPACK delegate)
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times) * 1000
 
 
@@ -81,7 +107,10 @@ def run(args: argparse.Namespace) -> dict:
         for name in CANDIDATES:
             bb = SimpleBaseline(candidate_network(name), (256, 256), flip_test=False)
             out[f"candidate_{name}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+            out[f"candidate_{name}_cpu_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats,
+                                                              time.process_time) / V
             out[f"candidate_{name}_params_m"] = sum(p.numel() for p in bb.net.parameters()) / 1e6
+            out[f"candidate_{name}_train_cpu_ms_per_crop"] = train_step_ms(bb.net, max(2, repeats // 3)) / TRAIN_BATCH
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

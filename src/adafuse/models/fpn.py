@@ -19,7 +19,7 @@ from torch import Tensor, nn
 
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import ConfigError
-from adafuse.models.simplebaseline import MEAN, STD, ResNet
+from adafuse.models.resnet import MEAN, STD, ResNet
 
 
 def _conv_bn(cin: int, cout: int, k: int = 3, stride: int = 1, groups: int = 1, relu: bool = True) -> nn.Sequential:

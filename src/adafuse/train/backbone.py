@@ -36,15 +36,17 @@ from torch import Tensor, nn
 
 from adafuse.config.backbone import BackboneConfig
 from adafuse.config.base import config_to_dict, load_config
+from adafuse.data.dataset import MultiViewDataset
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.models.augment import color_jitter, half_body_boxes, paste_occluders
 from adafuse.models.codec import encode
-from adafuse.models.crops import apply_affine, crop_boxes, input_to_heatmap, random_augmentation
+from adafuse.geometry.conversions import apply_affine
+from adafuse.models.crops import crop_boxes, input_to_heatmap, random_augmentation
 from adafuse.models.evaluate import PCKhAccumulator, heatmaps_to_image, pckh_hits  # noqa: F401 (re-exported)
 from adafuse.models.simplebaseline import build_network
 from adafuse.io.atomic import write_text_atomic
-from adafuse.train.checkpoint import load, save_atomic
+from adafuse.io.checkpoint import load, save_atomic
 
 BATCH_KEYS = ("images", "joints_2d", "in_image", "occluded", "box")
 # half-body augmentation's halves (joint indices of OCCLUSION_PERSON)
@@ -155,10 +157,6 @@ def _all_sum(x: Tensor, d: _Dist) -> Tensor:
 
 # ---- data ------------------------------------------------------------------------------------------------------
 def _open_datasets(cfg: BackboneConfig):
-    try:
-        from adafuse.data.dataset import MultiViewDataset
-    except ImportError as exc:
-        raise AdafuseError(f"the dataset loader adafuse.data.dataset is not available ({exc})") from exc
     root = Path(cfg.data.root)
     if not root.exists():
         raise AdafuseError(f"data.root {root} does not exist; generate a dataset first (adafuse generate --help)")

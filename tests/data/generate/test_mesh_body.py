@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from adafuse.data.generate import mesh_body, motion
+from adafuse.data.generate.body import side_color
 from adafuse.data.joints import OCCLUSION_PERSON, OCCLUSION_PERSON_BONES
 
 if mesh_body.asset_path() is None:
@@ -97,6 +98,6 @@ def test_left_right_marks_keep_the_body_and_colour_the_left_side(assets):
 def test_side_color_is_unlike_the_colour():
     rng = np.random.default_rng(0)
     for c in np.random.default_rng(1).uniform(0, 1, (20, 3)):
-        s = mesh_body.side_color(c, rng)
+        s = side_color(c, rng)
         assert s.shape == (3,) and (s >= 0).all() and (s <= 1).all()
         assert np.abs(s - c).sum() > 0.15

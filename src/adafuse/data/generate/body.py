@@ -51,6 +51,14 @@ def cloth_color(rng: np.random.Generator) -> np.ndarray:
     return np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.2, 0.9), rng.uniform(0.2, 0.9)))
 
 
+def side_color(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(3,) a colour clearly unlike ``color`` (3,) in [0, 1]: hue turned by a third to two thirds of the circle,
+    saturated and not dark, so the left side of a body stands out from its right side."""
+    h, _, v = colorsys.rgb_to_hsv(*np.clip(color, 0, 1))
+    return np.array(colorsys.hsv_to_rgb((h + rng.uniform(1 / 3, 2 / 3)) % 1.0, rng.uniform(0.55, 0.95),
+                                        float(np.clip(v + rng.uniform(0.2, 0.4) * (1 if v < 0.5 else -1), 0.3, 0.95))))
+
+
 def _local(pose: Pose, link: str, offset) -> np.ndarray:
     p, r = pose.link(link)
     return p + np.einsum("nij,j->ni", r, np.asarray(offset, dtype=np.float64) * SCALE)
@@ -74,8 +82,6 @@ class CapsuleBody:
         # upper arm and thigh in other colours
         self.left = dict(self.colors)
         if marks:
-            from .mesh_body import side_color
-
             self.left.update(shoes=side_color(shoes, rng), shirt=side_color(shirt, rng), pants=side_color(pants, rng))
 
     def frames(self, pose: Pose) -> BodyFrames:
@@ -114,14 +120,3 @@ class CapsuleBody:
             return capsules(p0[i], p1[i], radius, color, PERSON_ID)
 
         return BodyFrames(j.astype(np.float64), mesh, self.name)
-
-
-def make_body(kind: str, rng: np.random.Generator, index: int = 0, marks: bool = False) -> Body:
-    """A random body of ``kind`` (``capsule`` or ``mesh``); ``marks``: left/right colours and a front marker."""
-    if kind == "capsule":
-        return CapsuleBody(rng, index, marks)
-    if kind == "mesh":
-        from .mesh_body import MeshBody
-
-        return MeshBody(rng, index, marks=marks)
-    raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")

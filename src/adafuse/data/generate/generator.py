@@ -24,16 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from adafuse.io.atomic import write_bytes_atomic
-
 from adafuse.config.base import config_to_dict
 from adafuse.config.data import LEGACY_RENDER, GenerateConfig, RenderConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
+from adafuse.io.atomic import write_bytes_atomic
 
 from . import motion
-from .body import make_body
+from .body import Body, CapsuleBody
 from .mesh import PERSON_ID, Mesh
+from .mesh_body import MeshBody
 from .rigs import RigCameras, make_rig, project
 from .render import random_lighting
 from .scene import make_scene
@@ -42,6 +42,15 @@ FORMAT = "adafuse-synthetic/1"
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
+def make_body(kind: str, rng: np.random.Generator, index: int = 0, marks: bool = False) -> Body:
+    """A random body of ``kind`` (``capsule`` or ``mesh``); ``marks``: left/right colours and a front marker."""
+    if kind == "capsule":
+        return CapsuleBody(rng, index, marks)
+    if kind == "mesh":
+        return MeshBody(rng, index, marks=marks)
+    raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")
+
+
 def write_json_atomic(path: Path, obj) -> None:
     write_bytes_atomic(path, (json.dumps(obj, separators=(",", ":")) + "\n").encode())
 

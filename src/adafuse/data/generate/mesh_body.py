@@ -19,7 +19,6 @@ Ground-truth joints are the anny skeleton's joint centres (bone heads) posed the
 
 from __future__ import annotations
 
-import colorsys
 import os
 from dataclasses import dataclass
 from functools import lru_cache
@@ -29,7 +28,7 @@ import numpy as np
 
 from adafuse.errors import MissingDependencyError
 
-from .body import BodyFrames, cloth_color, skin_color
+from .body import BodyFrames, cloth_color, side_color, skin_color
 from .mesh import PERSON_ID, Mesh
 from .motion import LINK_INDEX, LINKS, SCALE, Y_UP_TO_Z_UP, Pose
 
@@ -209,14 +208,6 @@ def vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
     for k in range(3):
         np.add.at(n, faces[:, k], fn)
     return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-
-
-def side_color(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """(3,) a colour clearly unlike ``color`` (3,) in [0, 1]: hue turned by a third to two thirds of the circle,
-    saturated and not dark, so the left side of a body stands out from its right side."""
-    h, _, v = colorsys.rgb_to_hsv(*np.clip(color, 0, 1))
-    return np.array(colorsys.hsv_to_rgb((h + rng.uniform(1 / 3, 2 / 3)) % 1.0, rng.uniform(0.55, 0.95),
-                                        float(np.clip(v + rng.uniform(0.2, 0.4) * (1 if v < 0.5 else -1), 0.3, 0.95))))
 
 
 class MeshBody:

@@ -91,3 +91,37 @@ def test_markdown_report_and_cli(tmp_path, capsys):
     (tmp_path / "bad.json").write_text(json.dumps(bad))
     assert cli_main(["models", "report", f"bad={tmp_path / 'bad.json'}"]) == 0
     assert "| PCKh@0.5 (%) | 100.0 | 0.0 |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("model", [dict(arch="simplebaseline", depth=18, width=8, deconv_channels=16),
+                                   dict(arch="fpn", trunk="mobilenet", width=8, decoder_channels=8)])
+def test_models_evaluate_cli_runs_a_checkpoint_at_its_own_sizes(tmp_path, capsys, model):
+    """``adafuse models evaluate --backbone model.pt`` uses the checkpoint's crop and heatmap sizes (here 128 px ->
+    32 x 32, as 256 -> 64 at a quarter of the cost) and architecture, and reports what evaluate() does."""
+    import json
+
+    from adafuse.cli import main as cli_main
+    from adafuse.config.backbone import BackboneConfig, ModelConfig
+    from adafuse.config.base import config_to_dict
+    from adafuse.config.data import GenerateConfig
+    from adafuse.data.dataset import MultiViewDataset
+    from adafuse.data.generate import generator
+    from adafuse.io.checkpoint import save_atomic
+    from adafuse.models.simplebaseline import SimpleBaseline, build_network
+
+    data = tmp_path / "data"
+    generator.generate(GenerateConfig(seed=2, frames=4, sequence_length=2, size=96, body="capsule", val_fraction=0.5),
+                       data, progress=False)
+    cfg = BackboneConfig(model=ModelConfig(**model), input_size=(128, 128), heatmap_size=(32, 32))
+    torch.manual_seed(0)
+    save_atomic({"config": config_to_dict(cfg), "model": build_network(cfg).state_dict()}, tmp_path / "model.pt")
+    bb = SimpleBaseline.from_checkpoint(tmp_path / "model.pt")
+    assert bb.input_size == (128, 128) and bb.heatmap_size == (32, 32)
+    want = evaluate(bb, MultiViewDataset(data, "val"), progress=False)
+    assert cli_main(["models", "evaluate", "--backbone", str(tmp_path / "model.pt"), "--data", str(data),
+                     "--threads", "1", "--json", "--out", str(tmp_path / "e.json")]) == 0
+    got = json.loads(capsys.readouterr().out)
+    assert got == json.loads((tmp_path / "e.json").read_text())
+    for key in ("median_px_visible", "pckh_visible", "pckh_occluded", "n_visible", "n_occluded", "frames"):
+        assert got[key] == pytest.approx(want[key], nan_ok=True), key
+    assert got["frames"] == 2 and got["n_visible"] > 0

@@ -32,7 +32,8 @@ def test_joints_mse_by_hand():
     assert joints_mse(pred, target, torch.tensor([[1.0, 1.0]])).item() == pytest.approx(0.5)
 
 
-@pytest.mark.parametrize("name", ["backbone-cpu", "backbone-r50-256", "backbone-r152-384", "backbone-hr64-stage1"])
+@pytest.mark.parametrize("name", ["backbone-cpu", "backbone-r50-256", "backbone-r152-384", "backbone-hr64-stage1",
+                                  "backbone-hr64-stage2"])
 def test_shipped_configs_load(name):
     from pathlib import Path
 

@@ -1,4 +1,4 @@
-"""``adafuse bench backbone [--json] [--quick]``: per-view inference time of the two backbones.
+"""``adafuse bench backbone [--json] [--quick] [--threads N]``: per-view inference time of the two backbones.
 
 Each figure is the median over repeats of one ``Backbone.predict`` call on V views of 640 x 480 images (crop,
 network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBaseline at its shipped CPU setting
@@ -11,7 +11,9 @@ Candidates for a 64 x 64 heatmap backbone from 256 px crops (issue 16; not with 
 ``candidate_<name>_ms_per_view`` for each of ``CANDIDATES`` (the goal there: <= 25 ms per view for the shipped one),
 ``candidate_<name>_cpu_ms_per_view`` the same in CPU time (robust to other load on a shared CPU), and
 ``candidate_<name>_train_cpu_ms_per_crop``: the CPU time of one training step (forward, MSE on 64 x 64 targets, backward, Adam) on a
-batch of ``TRAIN_BATCH`` crops, divided by the batch: what a CPU-hour of training buys.
+batch of ``TRAIN_BATCH`` crops, divided by the batch: what a CPU-hour of training buys. ``hr64_candidate`` names the
+one ``configs/backbone-hr64-stage1.toml`` trains, with its ``hr64_ms_per_view`` and ``hr64_meets_goal``.
+Single-threaded figures: ``adafuse bench backbone --json --threads 1`` (``threads`` in the output says which).
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ CANDIDATES: dict[str, dict] = {
     "fpn_mobilenet_c32": dict(arch="fpn", trunk="mobilenet", width=32, decoder_channels=32),
 }
 
+# the candidate configs/backbone-hr64-stage{1,2}.toml train (tests/bench check that they agree)
+HR64_CANDIDATE = "simplebaseline_r18_w32"
 
 TRAIN_BATCH = 8
 
@@ -111,6 +115,10 @@ def run(args: argparse.Namespace) -> dict:
                                                               time.process_time) / V
             out[f"candidate_{name}_params_m"] = sum(p.numel() for p in bb.net.parameters()) / 1e6
             out[f"candidate_{name}_train_cpu_ms_per_crop"] = train_step_ms(bb.net, max(2, repeats // 3)) / TRAIN_BATCH
+        out["hr64_candidate"] = HR64_CANDIDATE
+        out["hr64_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_ms_per_view"]
+        out["hr64_cpu_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_cpu_ms_per_view"]
+        out["hr64_meets_goal"] = out["hr64_ms_per_view"] <= GOAL_HR64_MS
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

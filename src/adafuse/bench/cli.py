@@ -24,9 +24,19 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object of figures")
     parser.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke run")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0,
+                        help="torch threads (e.g. 1: single-threaded figures on a shared CPU); 0: torch's default")
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.threads < 0:
+        from adafuse.errors import ConfigError
+
+        raise ConfigError(f"--threads must be >= 0, got {args.threads}")
+    if args.threads > 0:
+        import torch
+
+        torch.set_num_threads(args.threads)
     result = importlib.import_module(f"adafuse.bench.{args.name}").run(args)
     if args.json:
         print(json.dumps(result))

@@ -12,7 +12,8 @@ Candidates for a 64 x 64 heatmap backbone from 256 px crops (issue 16; not with 
 ``candidate_<name>_cpu_ms_per_view`` the same in CPU time (robust to other load on a shared CPU), and
 ``candidate_<name>_train_cpu_ms_per_crop``: the CPU time of one training step (forward, MSE on 64 x 64 targets, backward, Adam) on a
 batch of ``TRAIN_BATCH`` crops, divided by the batch: what a CPU-hour of training buys. ``hr64_candidate`` names the
-one ``configs/backbone-hr64-stage1.toml`` trains, with its ``hr64_ms_per_view`` and ``hr64_meets_goal``.
+one ``configs/backbone-hr64-stage1.toml`` trains, with its ``hr64_ms_per_view``, ``hr64_cpu_ms_per_view`` and
+``hr64_meets_goal`` (CPU time <= ``GOAL_HR64_MS``: the wall time on a shared CPU includes other processes' share).
 Single-threaded figures: ``adafuse bench backbone --json --threads 1`` (``threads`` in the output says which).
 """
 
@@ -118,7 +119,8 @@ def run(args: argparse.Namespace) -> dict:
         out["hr64_candidate"] = HR64_CANDIDATE
         out["hr64_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_ms_per_view"]
         out["hr64_cpu_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_cpu_ms_per_view"]
-        out["hr64_meets_goal"] = out["hr64_ms_per_view"] <= GOAL_HR64_MS
+        # judged on CPU time: on a shared CPU the wall time also counts the other processes' share of the cores
+        out["hr64_meets_goal"] = out["hr64_cpu_ms_per_view"] <= GOAL_HR64_MS
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

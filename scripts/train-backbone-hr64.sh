@@ -39,6 +39,11 @@ RUNS="${RUNS:-runs}"
 ADAFUSE=("$PY" -m adafuse)
 CONFIG="configs/backbone-hr64-stage$STAGE.toml"
 [[ -f "$CONFIG" ]] || { echo "train-backbone-hr64.sh: no $CONFIG" >&2; exit 2; }
+INIT="$(sed -n 's/^init = "\(.*\)"$/\1/p' "$CONFIG")"
+if [[ -n "$INIT" && ! -f "$INIT" && ! -f "$RUNS/backbone-hr64-stage$STAGE/last.pt" ]]; then
+  echo "train-backbone-hr64.sh: stage $STAGE starts from $INIT, which is missing: train and commit the previous stage first" >&2
+  exit 2
+fi
 DATA="$RUNS/data/op-marks"
 RUN="$RUNS/backbone-hr64-stage$STAGE"
 

@@ -139,6 +139,9 @@ class GenerateConfig(Checked):
             from its own depth by more than this (the paper's 0.30 m).
         val_fraction: fraction of the sequences put in the validation split (by sequence).
         person_offset: metres; uniform +- horizontal offset of the person's mean position from the rig centre.
+        mirror_prob: per sequence, the probability of playing its clip mirrored (``motion.mirror_frames``: the
+            left limbs do what the right ones did), doubling the motions; 0 draws nothing, so datasets made
+            before this option are continued unchanged.
         jpeg_quality: 0-100.
         depth: also write depth maps (16-bit PNG, millimetres).
         rig: the camera rig.
@@ -155,6 +158,7 @@ class GenerateConfig(Checked):
     occlusion_threshold: float = limit(0.30, gt=0)
     val_fraction: float = limit(0.25, ge=0, le=1)
     person_offset: float = limit(0.25, ge=0)
+    mirror_prob: float = limit(0.0, ge=0, le=1)
     jpeg_quality: int = limit(90, ge=0, le=100)
     depth: bool = False
     rig: RigConfig = field(default_factory=RigConfig)

@@ -219,3 +219,29 @@ def test_dataset_made_before_render_options_is_continued_as_rendered(tmp_path):
     assert sorted(p.name for p in root.rglob("*.jpg")) == sorted(p.name for p in want.rglob("*.jpg"))
     for p in sorted(want.rglob("*.jpg")):
         assert p.read_bytes() == (root / p.relative_to(want)).read_bytes()
+
+
+def test_mirror_prob_mirrors_whole_sequences_and_changes_nothing_else():
+    plain = [generator.setup_sequence(CFG, s) for s in generator.plan(CFG)]
+    cfg = dataclasses.replace(CFG, frames=40, mirror_prob=0.5)
+    seqs = generator.plan(cfg)
+    mirrored = [generator.setup_sequence(cfg, s) for s in seqs]
+    names = [m.clip for m in mirrored]
+    assert 0 < sum(n.endswith("-mirrored") for n in names) < len(names)  # 10 sequences, p = 0.5
+    for a, b in zip(plain, mirrored):  # the first sequences of both: same draws apart from the mirror
+        assert b.clip.removesuffix("-mirrored") == a.clip and np.array_equal(a.times, b.times) and a.yaw == b.yaw
+        np.testing.assert_array_equal(a.cams.K, b.cams.K)
+        same = np.allclose(a.body_frames.joints, b.body_frames.joints)
+        assert same != b.clip.endswith("-mirrored")
+
+
+def test_dataset_made_before_mirror_prob_is_continued(tmp_path):
+    root = tmp_path / "old"
+    generator.generate(dataclasses.replace(CFG, frames=4), root, progress=False)
+    index = json.loads((root / "index.json").read_text())
+    del index["config"]["mirror_prob"]  # as written before the option existed
+    (root / "index.json").write_text(json.dumps(index))
+    out = generator.generate(CFG, root, progress=False)
+    assert out["written"] == 4 and out["complete"]
+    with pytest.raises(AdafuseError, match="mirror_prob"):
+        generator.generate(dataclasses.replace(CFG, frames=12, mirror_prob=0.5), root, progress=False)

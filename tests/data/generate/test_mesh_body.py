@@ -19,10 +19,12 @@ def assets():
     return mesh_body.load_assets()
 
 
-@pytest.mark.parametrize("clip", ["walk", "cartwheel", "getup_faceup"])
-def test_retargeting(assets, clip):
+@pytest.mark.parametrize("clip, mirror", [("walk", False), ("cartwheel", False), ("getup_faceup", False),
+                                         ("walk", True), ("cartwheel", True)])
+def test_retargeting(assets, clip, mirror):
     c = motion.load_clip(clip)
-    pose = motion.forward_kinematics(c.frames[::10])
+    frames = motion.mirror_frames(c.frames[::10]) if mirror else c.frames[::10]
+    pose = motion.forward_kinematics(frames)
     body = mesh_body.MeshBody(np.random.default_rng(7), assets=assets)
     bf = body.frames(pose)
     j = bf.joints

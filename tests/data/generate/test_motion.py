@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from adafuse.data.generate import motion
 from adafuse.data.joints import OCCLUSION_PERSON_BONES
@@ -67,3 +69,41 @@ def test_sample_frames_hits_keyframes():
 def test_bad_frames_shape():
     with pytest.raises(ValueError, match="frames"):
         motion.forward_kinematics(np.zeros((3, 43)))
+
+
+def _random_frames(seed: int, n: int = 5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    f = np.zeros((n, 44))
+    f[:, 0] = 1 / 30
+    f[:, 1:4] = rng.normal(0, 1, (n, 3))
+    col = 4
+    for kind in ["sphere"] + [motion.LINKS[motion.LINK_INDEX[m]][3] for m in motion.FRAME_ORDER]:
+        w = 4 if kind == "sphere" else 1
+        f[:, col:col + w] = rng.normal(0, 1, (n, w)) if w == 4 else rng.uniform(-2, 2, (n, 1))
+        col += w
+    assert col == 44
+    return f
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_mirrored_frames_give_the_mirror_image_pose(seed):
+    from adafuse.data.joints import OCCLUSION_PERSON, flip_permutation
+
+    f = _random_frames(seed)
+    a, b = motion.forward_kinematics(f), motion.forward_kinematics(motion.mirror_frames(f))
+    M = np.diag([1.0, -1.0, 1.0])  # the DeepMimic z -> -z mirror in our z-up world (y -> -y)
+    swap = [motion.LINK_INDEX[n.replace("right_", "#").replace("left_", "right_").replace("#", "left_")]
+            for n, *_ in motion.LINKS]
+    np.testing.assert_allclose(b.positions, a.positions[:, swap] @ M, atol=1e-9)
+    # link axes: mirrored in the world, and each link's own frame (DeepMimic's, lateral z) mirrored too
+    np.testing.assert_allclose(b.rotations, M @ a.rotations[:, swap] @ np.diag([1.0, 1.0, -1.0]), atol=1e-9)
+    perm = flip_permutation(OCCLUSION_PERSON)
+    np.testing.assert_allclose(b.joints15(), a.joints15()[:, perm] @ M, atol=1e-9)
+    np.testing.assert_allclose(motion.mirror_frames(motion.mirror_frames(f)), f, atol=0)
+
+
+def test_a_mirrored_walk_is_not_the_walk():
+    f = motion.load_clip("walk").frames[:20]
+    a, b = motion.forward_kinematics(f).joints15(), motion.forward_kinematics(motion.mirror_frames(f)).joints15()
+    assert np.abs(a - b).max() > 0.1

@@ -118,7 +118,12 @@ def setup_sequence(cfg: GenerateConfig, seq: SequencePlan) -> SequenceSetup:
     offset = rng.uniform(-cfg.person_offset, cfg.person_offset, 2)
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    full = motion.forward_kinematics(motion.sample_frames(clip, times))
+    frames = motion.sample_frames(clip, times)
+    # its own stream, drawn only when enabled: the other draws, and datasets without mirroring, stay as they were
+    mirrored = cfg.mirror_prob > 0 and np.random.default_rng((cfg.seed, seq.index, 4)).uniform() < cfg.mirror_prob
+    if mirrored:
+        frames = motion.mirror_frames(frames)
+    full = motion.forward_kinematics(frames)
     mean_xy = (full.positions[:, 0] @ R.T)[:, :2].mean(0)
     t = np.array([offset[0] - mean_xy[0], offset[1] - mean_xy[1], -motion.clip_floor_offset(clip_name)])
     # the full-length sequence always, so a shorter last sequence is a prefix of it (same scene and body)
@@ -130,7 +135,8 @@ def setup_sequence(cfg: GenerateConfig, seq: SequencePlan) -> SequenceSetup:
     pts = body_frames.points(step=3)
     scene = make_scene(cfg.scene, np.random.default_rng((cfg.seed, seq.index, 3)), pts[..., :2].reshape(-1, 2),
                        cams.centers, np.array([offset[0], offset[1], 0.0]))
-    return SequenceSetup(clip_name, times, yaw, offset, cams, body_frames, scene, center)
+    action = f"{clip_name}-mirrored" if mirrored else clip_name  # the annotations' "action"
+    return SequenceSetup(action, times, yaw, offset, cams, body_frames, scene, center)
 
 
 # ---- labels --------------------------------------------------------------------------------------------------------
@@ -332,6 +338,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         old = json.loads(idx_path.read_text())
         old_cfg = dict(old.get("config", {}))
         old_cfg.pop("frames", None)
+        old_cfg.setdefault("mirror_prob", 0.0)  # made before the option: not mirrored
         if "render" not in old_cfg and cfg.render == RenderConfig():  # made before render options: continue it as rendered
             cfg = dataclasses.replace(cfg, render=LEGACY_RENDER)
             old_cfg["render"] = config_to_dict(LEGACY_RENDER)

@@ -173,6 +173,36 @@ class Pose:
         return Pose(self.positions @ R.T + t, R @ self.rotations)
 
 
+def mirror_frames(frames: np.ndarray) -> np.ndarray:
+    """(N, 44) DeepMimic frames -> (N, 44) the mirror-image motion: the left limbs do what the right ones did.
+
+    The humanoid is symmetric about its x-y plane (left offsets are the right ones with z negated), so the mirror
+    ``M = diag(1, 1, -1)`` (in our world: y -> -y) maps a pose to a pose: positions ``M p``, rotations
+    ``M R M`` (quaternion w, x, y, z -> w, -x, -y, z), revolute angles (about z) unchanged, and the left and right
+    joints' values exchanged. ``forward_kinematics(mirror_frames(f))`` is the reflection of
+    ``forward_kinematics(f)`` with left and right links exchanged (tested).
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    if frames.ndim != 2 or frames.shape[1] != 44:
+        raise ValueError(f"frames must have shape (N, 44), got {frames.shape}")
+    cols: dict[str, slice] = {}
+    col = 8
+    for name in FRAME_ORDER:
+        width = 4 if LINKS[LINK_INDEX[name]][3] == "sphere" else 1
+        cols[name] = slice(col, col + width)
+        col += width
+    out = frames.copy()
+    out[:, 3] = -frames[:, 3]  # root z (DeepMimic's lateral axis)
+    for name, c in [("root", slice(4, 8))] + list(cols.items()):
+        other = name.replace("right_", "left_") if name.startswith("right_") else name.replace("left_", "right_")
+        src = frames[:, cols[other]] if other in cols else frames[:, c]
+        if c.stop - c.start == 4:
+            out[:, c] = src * np.array([1.0, -1.0, -1.0, 1.0])
+        else:
+            out[:, c] = src
+    return out
+
+
 def forward_kinematics(frames: np.ndarray) -> Pose:
     """(N, 44) DeepMimic frames -> ``Pose`` in our z-up world (metres)."""
     frames = np.asarray(frames, dtype=np.float64)

@@ -245,3 +245,14 @@ def test_dataset_made_before_mirror_prob_is_continued(tmp_path):
     assert out["written"] == 4 and out["complete"]
     with pytest.raises(AdafuseError, match="mirror_prob"):
         generator.generate(dataclasses.replace(CFG, frames=12, mirror_prob=0.5), root, progress=False)
+
+
+def test_mirror_prob_flag():
+    import argparse
+
+    from adafuse.data.generate.cli import config_from_args, register
+
+    parser = argparse.ArgumentParser()
+    register(parser)
+    assert config_from_args(parser.parse_args(["--out", "x", "--mirror-prob", "0.5"])).mirror_prob == 0.5
+    assert config_from_args(parser.parse_args(["--out", "x"])).mirror_prob == 0.0

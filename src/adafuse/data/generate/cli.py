@@ -29,6 +29,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=1, help="parallel worker processes (default 1)")
     parser.add_argument("--body", choices=("capsule", "mesh"), default=None, help="body model (default mesh)")
     parser.add_argument("--depth", action="store_true", help="also write depth maps (16-bit PNG, mm)")
+    parser.add_argument("--mirror-prob", type=float, default=None,
+                        help="per sequence, the probability of playing its clip mirrored (default 0)")
     parser.add_argument("--stats", action="store_true", help="print and write stats.json when done")
     parser.add_argument("--config", default=None, help="TOML/YAML file of GenerateConfig fields (flags override)")
     parser.add_argument("--overwrite", action="store_true", help="allow a different config in an existing folder")
@@ -38,7 +40,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> GenerateConfig:
     cfg = load_config(args.config, GenerateConfig) if args.config else GenerateConfig()
     changes = {}
-    for name in ("frames", "seed", "size", "body"):
+    for name in ("frames", "seed", "size", "body", "mirror_prob"):
         if getattr(args, name, None) is not None:
             changes[name] = getattr(args, name)
     if getattr(args, "depth", False):

@@ -137,7 +137,7 @@ def _video_fraction(out: Path, frames: int) -> dict:
 
     try:
         inputs = demo_inputs(out / "video", mode="videos")
-        pipeline._load_backbone(("LHip",))
+        pipeline._load_backbone(InferConfig())
     except AdafuseError as exc:
         return {"video_backbone_fraction": None, "video_note": str(exc)}
     from adafuse.models.pretrained import BlazePose

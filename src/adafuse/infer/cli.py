@@ -6,8 +6,12 @@ Examples::
     adafuse infer --calib Calib.qca.txt --keypoints pose/cam01_json pose/cam02_json ... --out out --fps 60
     # a folder with one sub-folder per camera works too, and --filter butterworth smooths as Pose2Sim does
     adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --filter butterworth
+    # several people: every person seen consistently, one joints3d_person<ID>.trc / .c3d each
+    adafuse infer --calib Calib.qca.txt --keypoints pose --out out --fps 60 --people auto
     # videos with the pretrained backbone
     adafuse infer --calib calib.toml --videos cam01.mp4 cam02.mp4 cam03.mp4 cam04.mp4 --out out
+    # ... or with an RTMPose model from rtmlib, an ONNX export, an imported checkpoint (docs/backbones.md)
+    adafuse infer --calib calib.toml --videos cam0*.mp4 --out out --backbone rtmpose-m_256x192.onnx
     # a Pose2Sim trial (pose/ and calibration/ found in it), or a whole session: one run per trial into out/<trial>
     adafuse infer --project S00_Demo_BatchSession --out out --fps 60
     # camera folders named otherwise than the calibrated cameras: say which is which
@@ -59,7 +63,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")
     parser.add_argument("--joints", choices=JOINT_SETS, help="joints reconstructed from keypoints: input (every "
                         "keypoint of the input skeleton, default) or occlusion_person (the paper's 15)")
-    parser.add_argument("--person", choices=PERSON_SELECTIONS, help="person selection when several are detected")
+    parser.add_argument("--person", choices=PERSON_SELECTIONS, help="how people are found when a camera sees several: "
+                        "multiview (default: association across views and tracking; see --people) or a per-view rule "
+                        "(largest, confident, previous; one person)")
+    parser.add_argument("--people", metavar="N|auto", help="people to reconstruct: 1 (default: the subject), N (the N "
+                        "best by --person-select) or auto (every person seen consistently); one TRC/C3D per person")
+    parser.add_argument("--person-select", dest="person_select", metavar="RULE",
+                        help="who is kept when fewer are asked for than seen: auto (default: most camera-frames, "
+                        "never a static bystander over a moving subject), views, largest, moving, or an ID")
     parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
     parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
     parser.add_argument("--frames", nargs=2, type=int, metavar=("FIRST", "LAST"), help="frame range, inclusive")
@@ -74,6 +85,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--overlays", type=int, help="overlay images per camera (4; 0: none)")
     parser.add_argument("--overlay-video", dest="overlay_video", action="store_true", help="an overlay video per camera")
     parser.add_argument("--no-plot", dest="no_plot", action="store_true", help="skip the 3D plot")
+    parser.add_argument("--backbone", metavar="NAME|FILE",
+                        help="2D backbone for --videos / --images: blazepose (default), blazepose-lite|heavy, "
+                        "simplebaseline, a .pt of `adafuse models import`, or an ONNX model (.onnx, mmdeploy "
+                        "folder / .zip, a name in rtmlib's cache); see docs/backbones.md")
+    parser.add_argument("--detector", metavar="NAME|FILE",
+                        help="person detector for --videos / --images: blazepose (default) or a YOLOX / RTMDet ONNX "
+                        "with its NMS (.onnx, mmdeploy folder / .zip, a name in rtmlib's cache)")
     parser.add_argument("--detector-every", dest="detector_every", type=int, help="re-detect persons every N frames")
     parser.add_argument("--device", help="torch device (cpu)")
     parser.add_argument("--seed", type=int, help="RANSAC seed")

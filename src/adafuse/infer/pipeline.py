@@ -5,18 +5,25 @@ each:
 
 1. sources (``adafuse.infer.sources``): cameras from the calibration file, matched to the inputs by name or camera
    number; 2D keypoint files (OpenPose JSON, NumPy) or synchronised videos / image folders;
-2. persons (``adafuse.infer.persons``): one person per view and frame: the keypoints' detections (checked
-   against the other views), or boxes from the person detector / the previous 3D pose for the image backbone;
+2. persons (``adafuse.infer.persons``): with several detections in a view, every person of every frame is found
+   by multi-view association, tracked across frames and ranked (``adafuse.people``), and the kept ones
+   (``InferConfig.people``: one subject by default, N, or every person seen consistently) go on together; with
+   one detection per view, that detection checked against the other views; in video / image mode, boxes from the
+   person detector / the previous 3D pose for the image backbone;
 3. heatmaps: every input is a backbone (``Backbone.from_frames``): ``KeypointHeatmaps`` renders 2D detections
-   as Gaussians (peak = confidence), BlazePose runs on the images; one frame loop for all of them;
+   as Gaussians (peak = confidence), an image backbone (``InferConfig.backbone``: BlazePose by default, the
+   shipped SimpleBaseline, an imported checkpoint or an ONNX model, ``adafuse.models.registry``) runs on the
+   images; one frame loop for all of them;
 4. the reconstruction engine (``adafuse.engine.reconstruct``): fusion, 2D joints back to the image, view
-   weights, triangulation: the same code ``adafuse evaluate`` measures;
+   weights, triangulation: the same code ``adafuse evaluate`` measures; several people go through it in one
+   batch (frames x people), each with its own detections only;
 5. optional gap interpolation and temporal filter (``adafuse.infer.filter``); summary and outputs
    (``adafuse.infer.outputs``): ``joints3d.json``, ``joints3d.npz``, ``joints3d.trc`` (OpenSim, Y-up),
-   ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``.
+   ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``; with ``people`` other than ``"1"``, a person
+   axis in the JSON / NPZ and one ``joints3d_person<ID>.trc`` / ``.c3d`` per person.
 
-Every keypoint of the input's skeleton is reconstructed (``InferConfig.joints = "input"``) and named as the
-skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
+Every keypoint of the input's skeleton (the keypoint files' or the image backbone's) is reconstructed
+(``InferConfig.joints = "input"``) and named as the skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
 that cannot be used (no person, no file, a reading error) is reported once in a message and the run goes on.
 """
 
@@ -25,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -36,7 +44,8 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig, check_device, check_filter
+from adafuse.config.infer import (JOINT_SETS, METHODS, PERSON_RULES, PERSON_SELECTIONS, InferConfig, check_device,
+                                  check_filter)
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.engine import Reconstruction, reconstruct
 from adafuse.errors import AdafuseError
@@ -83,6 +92,15 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
+    pc = cfg.people
+    if not (pc.count == "auto" or (str(pc.count).isdigit() and int(pc.count) >= 1)):
+        raise AdafuseError(f"people must be a number >= 1 or 'auto', got {pc.count!r}")
+    if pc.select not in PERSON_RULES and not str(pc.select).isdigit():
+        raise AdafuseError(f"person selection rule must be one of {list(PERSON_RULES)} or a person ID, got "
+                           f"{pc.select!r}")
+    if pc.count != "1" and cfg.person != "multiview":
+        raise AdafuseError(f"people {pc.count!r} needs person selection 'multiview' (got {cfg.person!r}): the "
+                           "per-view rules follow one person")
     check_device(cfg.device)  # --device cuda without CUDA: one line now, not a traceback after the reading
     if cfg.weights is not None and not Path(cfg.weights).is_file():
         raise AdafuseError(f"{cfg.weights}: weight-net checkpoint not found")
@@ -130,6 +148,8 @@ class Run:
     joint_names: tuple[str, ...]
     seq: KeypointSequence | None
     reader: FrameReader | None
+    backbone: Backbone | None = None
+    detector: Any = None
 
 
 def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
@@ -156,6 +176,7 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     calib_names = list(cams_all.names) or [f"cam{v + 1:02d}" for v in range(len(cams_all))]
     reader = FrameReader(inputs.videos, inputs.images) if (inputs.videos or inputs.images is not None) else None
     seq = None
+    backbone: Backbone | None = None
     explicit = inputs.cameras or None
     if inputs.keypoints:
         notes: list[str] = []
@@ -171,6 +192,9 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         say(f"keypoints ({seq.skeleton}, {len(seq.frames)} frames) matched to cameras {how}: "
             + _pairs(shown, idx, calib_names))
         frames = seq.frames
+        for key in ("backbone", "detector"):
+            if getattr(cfg, key) != getattr(InferConfig, key):
+                say(f"{key} {getattr(cfg, key)} is not used: the 2D keypoints given are the input")
         if cfg.joints == "occlusion_person":
             joint_names = OCCLUSION_PERSON
         else:
@@ -182,8 +206,6 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
-        # the image backbone's own skeleton: BlazePose's 33 landmarks
-        joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names("BLAZEPOSE")
     if reader is not None and seq is not None:
         ridx, _ = match_cameras(calib_names, reader.names, None)
         if ridx != idx:
@@ -202,8 +224,14 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     if not sel:
         raise AdafuseError(f"no frames to process: frame range {cfg.frames} holds none of the input's frames "
                            f"{frames[0]}..{frames[-1]}" if frames else "no frames to process")
+    detector = None
+    if seq is None:
+        backbone = _load_backbone(cfg)  # before any frame: a bad model is a one-line error now
+        joint_names = backbone.joint_names
+        say(f"backbone {cfg.backbone}: {len(joint_names)} joints ({', '.join(joint_names)})")
+        detector = _load_detector(cfg)
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
-               reader)
+               reader, backbone, detector)
 
 
 # ---- stages 2-4: persons, heatmaps, engine, for batches of frames ------------------------------------------------------
@@ -224,16 +252,20 @@ class Results:
         if self.detections is not None:
             self.detections[..., 2] = 0
 
-    def store(self, s: int, e: int, r: Reconstruction) -> None:
-        self.points[s:e] = r.points.cpu().numpy()
-        self.valid[s:e] = r.valid.cpu().numpy()
-        self.n_views[s:e] = r.n_views.cpu().numpy()
-        self.used[s:e] = r.used.cpu().numpy()
-        self.joints_2d[s:e] = r.joints_2d.cpu().numpy()
-        self.confidence[s:e] = r.confidence.double().cpu().numpy()
-        self.reprojection_error[s:e] = r.reprojection_error.cpu().numpy()
+    def store(self, s: int, e: int, r: Reconstruction, rows: slice = slice(None)) -> None:
+        """Frames s..e-1 from the engine's batch rows ``rows`` (all of them, or one person's of frames x people)."""
+        def np_(x: torch.Tensor) -> np.ndarray:
+            return x[rows].cpu().numpy()
+
+        self.points[s:e] = np_(r.points)
+        self.valid[s:e] = np_(r.valid)
+        self.n_views[s:e] = np_(r.n_views)
+        self.used[s:e] = np_(r.used)
+        self.joints_2d[s:e] = np_(r.joints_2d)
+        self.confidence[s:e] = np_(r.confidence.double())
+        self.reprojection_error[s:e] = np_(r.reprojection_error)
         if r.reprojection_error_input is not None and self.error_input is not None:
-            self.error_input[s:e] = r.reprojection_error_input.cpu().numpy()
+            self.error_input[s:e] = np_(r.reprojection_error_input)
 
 
 class Engine:
@@ -253,8 +285,51 @@ class Engine:
                            self.config, view_mask.to(d), None if detections is None else detections.to(d))
 
 
+def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, say: Callable, bar: Any
+                    ) -> tuple[list[Results], persons.PeoplePlan]:
+    """Keypoints mode, several people: every person found and tracked over the trial first (``track_people``),
+    then the kept people's detections -> ``KeypointHeatmaps`` -> engine, in batches of frames x people."""
+    seq = run.seq
+    assert seq is not None
+    V, T, J = len(run.names), len(run.indices), len(run.joint_names)
+    cand = [[seq.per_view[v][i] for v in range(V)] for i in run.indices]
+    plan = persons.track_people(run.cams, cand, cfg)
+    c = plan.choice
+    say(f"{plan.tracks.n_ids} people seen (association {plan.summary()['association_ms_per_frame']:.1f} ms per "
+        f"frame); " + (f"kept {len(plan.ids)}: IDs {plan.ids}" if cfg.people.count != "1" else f"kept {c.reason}")
+        + (f" (rule {c.rule})" if cfg.people.count != "1" and plan.ids else ""))
+    for t, v, what in plan.notes:
+        warn(v, "no person detected" if what == "none" else "the kept person is not among its detections", t)
+    P = len(plan.ids)
+    out = [Results(T, V, J, True) for _ in range(P)]
+    if P == 0:
+        bar.update(T)
+        return out, plan
+    backbone = KeypointHeatmaps(run.joint_names, cfg.heatmap_size, cfg.sigma, cfg.box_padding)
+    sizes = run.cams.size.float()
+    step = max(1, cfg.batch_size // P) if P <= cfg.batch_size else 1
+    for s in range(0, T, step):
+        e = min(T, s + step)
+        raw = plan.detections[s:e]  # (b, P, V, K, 3)
+        b = e - s
+        flat = raw.reshape(b * P, *raw.shape[2:])
+        box, have = persons.detection_boxes(flat, sizes)
+        dets = kpio.map_to_joints(flat, seq.skeleton) if cfg.joints == "occlusion_person" else flat
+        kp = torch.from_numpy(dets).float()
+        hout = backbone.from_frames(Frames(box, keypoints=kp))
+        r = engine(run.cams, hout.heatmaps, hout.affine, have, kp[..., :2].double())
+        d = dets.reshape(b, P, *dets.shape[1:])
+        for k in range(P):
+            assert out[k].detections is not None
+            out[k].detections[s:e] = d[:, k]
+            out[k].store(s, e, r, slice(k, None, P))
+        bar.update(b)
+    return out, plan
+
+
 def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, bar: Any) -> None:
-    """Keypoints mode: detections -> one person per view -> ``KeypointHeatmaps`` -> engine, in batches of frames."""
+    """Keypoints mode, one person: detections -> one person per view -> ``KeypointHeatmaps`` -> engine, in
+    batches of frames."""
     seq = run.seq
     assert seq is not None and res.detections is not None
     V = len(run.names)
@@ -280,51 +355,83 @@ def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, wa
 
 def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, say: Callable,
                  bar: Any) -> None:
-    """Video / image mode, frame by frame: person boxes (detector, then the previous 3D pose) -> backbone -> engine."""
+    """Video / image mode, frame by frame: person boxes (detector, then the 3D pose) -> backbone -> engine.
+
+    Three stages overlap on two threads: the next frame is decoded while this one's backbone runs, and frame t's
+    engine call runs while frame t + 1's backbone runs, so frame t + 1's boxes come from the pose of frame t - 1
+    (or, when that frame has none, of frame t: the output never depends on the threads' timing).
+    """
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
-    backbone = _load_backbone(run.joint_names)
-    detector = None
+    backbone = run.backbone
+    assert backbone is not None
+    detector = run.detector
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
     full = torch.cat([torch.zeros_like(run.cams.size), run.cams.size], -1).float()
-    for t, i in enumerate(run.indices):
-        imgs = reader.read(i)
-        ok_views = [im is not None for im in imgs]
-        for v, im in enumerate(imgs):
-            if im is None:
-                warn(v, "no readable image", t)
-            elif [im.shape[1], im.shape[0]] != sizes[v]:
-                warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
-                        f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
-        bar.update(1)
-        if sum(ok_views) < 2:
-            say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
-            continue
-        batch = _stack_images(imgs)
-        box = None
-        redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
-        if not redetect:
-            box = persons.boxes_from_projection(run.cams, prev_pose)
-            redetect = int(torch.isfinite(box).all(-1).sum()) < 2
-        if redetect:
-            detector = detector or _load_detector()
-            box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
-        have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
-        for v in range(V):
-            if not bool(have[v]):
-                warn(v, "no person found", t)
-        if int(have.sum()) < 2:
-            say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
-            prev_pose = None
-            continue
-        box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
-        hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
-        hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
-        res.store(t, t + 1, engine(run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
-        pose = torch.from_numpy(res.points[t])
-        prev_pose = pose if int(np.isfinite(res.points[t]).all(-1).sum()) >= J // 2 else None
+    pending: tuple[int, Future] | None = None
+
+    def collect() -> torch.Tensor | None:
+        """Store the pending engine call's result; the pose for later boxes (None if too few joints)."""
+        nonlocal pending
+        if pending is None:
+            return prev_pose
+        t_done, fut = pending
+        pending = None
+        res.store(t_done, t_done + 1, fut.result())
+        ok = int(np.isfinite(res.points[t_done]).all(-1).sum()) >= J // 2
+        return torch.from_numpy(res.points[t_done]) if ok else None
+
+    with ThreadPoolExecutor(1) as reading, ThreadPoolExecutor(1) as engines:
+        ahead = reading.submit(_read_stacked, reader, run.indices[0]) if run.indices else None
+        for t in range(len(run.indices)):
+            imgs, batch = ahead.result()
+            if t + 1 < len(run.indices):
+                ahead = reading.submit(_read_stacked, reader, run.indices[t + 1])
+            ok_views = [im is not None for im in imgs]
+            for v, im in enumerate(imgs):
+                if im is None:
+                    warn(v, "no readable image", t)
+                elif [im.shape[1], im.shape[0]] != sizes[v]:
+                    warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
+                            f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
+            bar.update(1)
+            if sum(ok_views) < 2:
+                say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
+                prev_pose = collect()
+                continue
+            if prev_pose is None:  # no pose two frames back: wait for the last frame's rather than detect
+                prev_pose = collect()
+            box = None
+            redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
+            if not redetect:
+                box = persons.boxes_from_projection(run.cams, prev_pose)
+                redetect = int(torch.isfinite(box).all(-1).sum()) < 2
+            if redetect:
+                assert detector is not None
+                box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
+            have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
+            for v in range(V):
+                if not bool(have[v]):
+                    warn(v, "no person found", t)
+            if int(have.sum()) < 2:
+                say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
+                collect()
+                prev_pose = None
+                continue
+            box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
+            hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
+            hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
+            prev_pose = collect()  # frame t - 1's engine call ran beside this backbone call
+            pending = (t, engines.submit(engine, run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
+        collect()
+
+
+def _read_stacked(reader: Any, index: int) -> tuple[list[np.ndarray | None], np.ndarray | None]:
+    """One frame of every camera and their (1, V, H, W, 3) stack (None when no image could be read)."""
+    imgs = reader.read(index)
+    return imgs, (_stack_images(imgs) if any(im is not None for im in imgs) else None)
 
 
 def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
@@ -338,20 +445,19 @@ def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
     return batch
 
 
-def _load_backbone(joint_names: Sequence[str]) -> Backbone:
-    from adafuse.models.pretrained import (
-        BlazePose,  # the TFLite runtime is an optional dependency
-    )
+def _load_backbone(cfg: InferConfig) -> Backbone:
+    """``cfg.backbone`` with the model's own skeleton (``joints = "input"``) or mapped to ours."""
+    from adafuse.models.registry import load_backbone  # runtimes (TFLite, onnxruntime) are optional dependencies
 
-    return BlazePose(joint_names=joint_names)
+    joints = None if cfg.joints == "input" else OCCLUSION_PERSON
+    return load_backbone(cfg.backbone, joints, num_threads=max(torch.get_num_threads(), 1))
 
 
-def _load_detector():
-    from adafuse.models.detector import (
-        PersonDetector,  # the TFLite runtime is an optional dependency
-    )
+def _load_detector(cfg: InferConfig):
+    """``cfg.detector``: BlazePose's person detector or a YOLOX / RTMDet ONNX (``adafuse.models.detector``)."""
+    from adafuse.models.detector import load_detector  # TFLite / onnxruntime are optional dependencies
 
-    return PersonDetector()
+    return load_detector(cfg.detector, num_threads=max(torch.get_num_threads(), 1))
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -383,6 +489,9 @@ def run_inference(
 
     t_start = time.perf_counter()
     run = open_sources(inputs, cfg, say)
+    if run.seq is None and cfg.people.count != "1":
+        raise AdafuseError(f"people {cfg.people.count!r} needs 2D keypoints (--keypoints): video and image mode "
+                           "reconstruct one person so far")
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
     # --out: not inside an input, writable, no stale outputs of an earlier run (adafuse.io.outputs), before the work
@@ -401,13 +510,19 @@ def run_inference(
             say(f"camera {run.names[v]}: {what} (first at frame {run.frames[t]}){tail}")
 
     bar = tqdm(total=T, desc=f"adafuse infer ({method})", unit="frame", disable=not progress, file=sys.stderr)
-    if run.seq is not None:
+    plan = None
+    if run.seq is not None and use_people_path(run, cfg):
+        many, plan = keypoint_people(run, cfg, engine, warn, say, bar)
+    elif run.seq is not None:
         keypoint_frames(run, cfg, engine, res, warn, bar)
     else:
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
     t_finish = time.perf_counter()
-    result = finish(run, res, cfg, method, messages, say)
+    if plan is not None:
+        result = finish_people(run, many, plan, cfg, method, messages, say)
+    else:
+        result = finish(run, res, cfg, method, messages, say)
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
@@ -420,6 +535,41 @@ def run_inference(
     if run.reader is not None:
         run.reader.close()
     return result
+
+
+def use_people_path(run: Run, cfg: InferConfig) -> bool:
+    """Keypoints mode goes through ``adafuse.people`` (association, tracking, selection) when several people may be
+    reconstructed or some view holds several detections with ``person = multiview``; with one detection per view
+    throughout and one person asked for, the single-person path runs (its figures as before)."""
+    if cfg.person != "multiview":
+        return False
+    if cfg.people.count != "1":
+        return True
+    seq = run.seq
+    assert seq is not None
+    return persons.several_people([[seq.per_view[v][i] for v in range(len(run.names))] for i in run.indices])
+
+
+def finish_people(run: Run, many: list[Results], plan: persons.PeoplePlan, cfg: InferConfig, method: str,
+                  messages: list[str], say: Callable[[str], None]) -> InferenceResult:
+    """``finish`` for each kept person (its own filter, never across people); the first person's result carries
+    the others in ``people`` and the multi-person summary."""
+    single = cfg.people.count == "1"
+    results = []
+    for i, res in zip(plan.ids, many):
+        results.append(finish(run, res, cfg, method, messages,
+                              say if single else (lambda m, i=i: say(f"person {i}: {m}"))))
+    if not results:  # nobody seen by two cameras: an empty first person
+        V, J = len(run.names), len(run.joint_names)
+        results.append(finish(run, Results(len(run.frames), V, J, True), cfg, method, messages, say))
+    head = results[0]
+    head.person_ids = list(plan.ids)
+    head.people = results if not single else []
+    head.summary["people"] = plan.summary()
+    if not single:
+        head.summary["persons"] = {str(i): {k: v for k, v in r.summary.items() if k not in ("messages", "people")}
+                                   for i, r in zip(plan.ids, results)}
+    return head
 
 
 def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list[str],
@@ -456,7 +606,7 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
     changes: dict[str, Any] = {}
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
-                "joints"):
+                "joints", "backbone", "detector"):
         val = getattr(args, key, None)
         if val is not None:
             changes[key] = val
@@ -477,6 +627,13 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
         fchanges["interp_max_gap"] = args.interp_gap
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
+    pchanges: dict[str, Any] = {}
+    if getattr(args, "people", None) is not None:
+        pchanges["count"] = str(args.people)
+    if getattr(args, "person_select", None) is not None:
+        pchanges["select"] = str(args.person_select)
+    if pchanges:
+        changes["people"] = dataclasses.replace(cfg.people, **pchanges)
     cfg = dataclasses.replace(cfg, **changes)
     mapping = parse_camera_mapping(args.cameras) if getattr(args, "cameras", None) else None
     project = getattr(args, "project", None)

@@ -6,18 +6,7 @@ import math
 
 import torch
 
-from adafuse.geometry.camera import Cameras
-
-
-def look_at(C: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """World-to-camera rotation of a camera at C looking at target, y down, world z up. (3,) -> (3, 3)."""
-    z = target - C
-    z = z / z.norm()
-    up = torch.tensor([0.0, 0.0, 1.0], dtype=C.dtype)
-    x = torch.linalg.cross(z, up)
-    x = x / x.norm()
-    y = torch.linalg.cross(z, x)
-    return torch.stack([x, y, z])
+from adafuse.geometry.camera import Cameras, look_at
 
 
 def random_rig(seed: int, V: int = 4, distortion: bool = True, dtype=torch.float64, radius: float = 3.0) -> Cameras:
@@ -30,7 +19,7 @@ def random_rig(seed: int, V: int = 4, distortion: bool = True, dtype=torch.float
         ang = 2 * math.pi * v / V + 0.4 * (u(()) - 0.5)
         C = torch.stack([radius * torch.cos(ang), radius * torch.sin(ang), 0.8 + 1.6 * u(())])
         target = torch.tensor([0.0, 0.0, 1.0], dtype=dtype) + 0.2 * (u(3) - 0.5)
-        R = look_at(C, target)
+        R = look_at(C, target)[0]
         f = 800 + 600 * u(())
         w, h = 1280.0, 960.0
         K = torch.tensor([[0.0, 0, 0], [0, 0, 0], [0, 0, 1]], dtype=dtype)

@@ -3,7 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from adafuse.errors import CalibrationError, ShapeError
 from adafuse.geometry.camera import Cameras, distort_normalized, undistort_normalized
@@ -139,3 +139,25 @@ def test_broadcast_shapes_follows_torch(shapes):
             broadcast_shapes(*shapes)
     else:
         assert broadcast_shapes(*shapes) == expected
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=6, max_size=6), st.floats(-3.0, 3.0))
+def test_look_at_puts_the_target_on_the_optical_axis_with_the_world_up_pointing_up(v, roll):
+    from adafuse.geometry.camera import look_at
+
+    C, T = torch.tensor(v[:3], dtype=torch.float64), torch.tensor(v[3:], dtype=torch.float64)
+    assume(float((T - C).norm()) > 0.1)
+    R, t = look_at(C, T, roll)
+    torch.testing.assert_close(R @ R.T, torch.eye(3, dtype=R.dtype), atol=1e-12, rtol=0)
+    assert abs(float(torch.linalg.det(R)) - 1) < 1e-12
+    xc = R @ T + t  # the target in camera coordinates: straight ahead
+    torch.testing.assert_close(xc[:2], torch.zeros(2, dtype=R.dtype), atol=1e-9, rtol=0)
+    assert float(xc[2]) > 0
+    torch.testing.assert_close(R @ C + t, torch.zeros(3, dtype=R.dtype), atol=1e-9, rtol=0)
+    level = R if roll == 0 else look_at(C, T)[0]
+    horizontal = abs(float((T - C)[:2].norm())) > 1e-3
+    if horizontal:  # no roll: the camera x axis is level and the world's up is up in the image (y down)
+        assert abs(float(level[0, 2])) < 1e-9 and float(level[1, 2]) <= 1e-12
+    # roll turns the image about the optical axis only
+    torch.testing.assert_close(R[2], level[2], atol=1e-12, rtol=0)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from adafuse.data.generate.rigs import look_at
 from adafuse.geometry.camera import Cameras
 from adafuse.io.keypoints import write_openpose_json as write_openpose
 
@@ -20,16 +21,6 @@ BODY_25B_REST = np.array([
     [-0.12, 0.00, 0.08], [0.12, 0.00, 0.08], [0.00, 0.00, 1.45], [0.00, 0.02, 1.75], [-0.13, 0.15, 0.02],
     [-0.17, 0.12, 0.02], [-0.12, -0.05, 0.03], [0.13, 0.15, 0.02], [0.17, 0.12, 0.02], [0.12, -0.05, 0.03],
 ])
-
-
-def look_at(center: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    z = target - center
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    return R, -R @ center
 
 
 def make_cameras(n: int = 4, radius: float = 3.5, size: int = 1000, f: float = 900.0) -> Cameras:

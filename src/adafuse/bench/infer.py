@@ -33,8 +33,7 @@ import numpy as np
 import torch
 
 from adafuse.config.infer import InferConfig
-from adafuse.fusion.synthetic import look_at
-from adafuse.geometry.camera import Cameras
+from adafuse.geometry.camera import Cameras, look_at
 from adafuse.io.calibration import save_calibration
 from adafuse.io.keypoints import write_openpose_json
 

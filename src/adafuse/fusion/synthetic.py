@@ -12,24 +12,10 @@ import math
 import torch
 from torch import Tensor
 
-from adafuse.geometry.camera import Cameras
+from adafuse.geometry.camera import Cameras, look_at
 from adafuse.models.codec import encode
 
 __all__ = ["look_at", "circle_rig", "gaussian_heatmaps", "random_pose"]
-
-
-def look_at(centers: Tensor, targets: Tensor) -> tuple[Tensor, Tensor]:
-    """World-to-camera ``R`` (*, 3, 3), ``t`` (*, 3) of cameras at ``centers`` (*, 3) looking at ``targets``, z up."""
-    z = targets - centers
-    z = z / z.norm(dim=-1, keepdim=True)
-    up = torch.zeros_like(z)
-    up[..., 2] = 1.0
-    x = torch.linalg.cross(z, up)
-    x = x / x.norm(dim=-1, keepdim=True)
-    y = torch.linalg.cross(z, x)
-    R = torch.stack([x, y, z], -2)
-    t = -(R @ centers.unsqueeze(-1)).squeeze(-1)
-    return R, t
 
 
 def random_pose(J: int, generator: torch.Generator, dtype=torch.float64) -> Tensor:

@@ -35,6 +35,28 @@ def check_shape(name: str, x: Tensor, trailing: Sequence[int | None]) -> None:
         raise ShapeError(f"{name} must have shape {want}, got {tuple(x.shape)}")
 
 
+
+def look_at(centers: Tensor, targets: Tensor, roll: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
+    """World-to-camera ``R`` (*, 3, 3) and ``t`` (*, 3) of cameras at ``centers`` (*, 3) looking at ``targets``
+    (*, 3): world z up, camera x right, y down, z forward (OpenCV); ``roll`` (*,) radians about the optical axis.
+    A camera looking straight down or up takes the world x axis as its x."""
+    z = targets - centers
+    z = z / z.norm(dim=-1, keepdim=True)
+    up = torch.zeros_like(z)
+    up[..., 2] = 1.0
+    x = torch.linalg.cross(z, up)
+    n = x.norm(dim=-1, keepdim=True)
+    x = torch.where(n < 1e-6, torch.tensor([1.0, 0.0, 0.0], dtype=z.dtype, device=z.device), x / n.clamp_min(1e-12))
+    y = torch.linalg.cross(z, x)
+    R = torch.stack([x, y, z], -2)  # rows: the camera axes in the world
+    roll = torch.as_tensor(roll, dtype=z.dtype, device=z.device)
+    if bool((roll != 0).any()):
+        c, s = roll.cos(), roll.sin()
+        zero, one = torch.zeros_like(c), torch.ones_like(c)
+        Rz = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], -1).reshape(*c.shape, 3, 3)
+        R = Rz @ R
+    return R, -(R @ centers.unsqueeze(-1)).squeeze(-1)
+
 def distort_normalized(xn: Tensor, dist: Tensor) -> Tensor:
     """Apply OpenCV distortion to normalised camera coordinates.
 

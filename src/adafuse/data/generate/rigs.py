@@ -11,10 +11,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from adafuse.config.base import load_config
 from adafuse.config.data import RIGS, RigConfig
 from adafuse.errors import ConfigError
+from adafuse.geometry.camera import look_at as _look_at
 
 
 @dataclass(frozen=True)
@@ -56,20 +58,10 @@ def resolve_rig(name_or_path: str | RigConfig) -> RigConfig:
 
 
 def look_at(center: np.ndarray, target: np.ndarray, roll: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """World-to-camera R (3, 3), t (3,) of a camera at ``center`` looking at ``target`` (z up, no roll)."""
-    z = target - center
-    z = z / np.linalg.norm(z)
-    up = np.array([0.0, 0.0, 1.0])
-    x = np.cross(z, up)
-    if np.linalg.norm(x) < 1e-6:  # looking straight down/up
-        x = np.array([1.0, 0.0, 0.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])  # rows: camera axes in the world
-    if roll:
-        c, s = np.cos(roll), np.sin(roll)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
-    return R, -R @ center
+    """``adafuse.geometry.camera.look_at`` on NumPy arrays: R (3, 3), t (3,) of a camera at ``center``."""
+    R, t = _look_at(torch.as_tensor(center, dtype=torch.float64), torch.as_tensor(target, dtype=torch.float64),
+                    float(roll))
+    return R.numpy(), t.numpy()
 
 
 def make_rig(cfg: RigConfig, width: int, rng: np.random.Generator, center: np.ndarray | None = None) -> RigCameras:

@@ -261,3 +261,81 @@ def test_ransac_batch_grouping_does_not_change_results(V, B, J, monkeypatch):
     assert torch.equal(grouped.inliers, whole.inliers)
     torch.testing.assert_close(grouped.points, whole.points, atol=1e-12, rtol=0)
     assert grouped.points.shape == (B, J, 3) and grouped.inliers.shape == (B, V, J)
+
+
+# ---- pixel-space rows (mixed focal lengths) -------------------------------------------------------------------------
+PIX = np.load(Path(__file__).parents[1] / "golden" / "triangulation_pixels.npz")
+
+
+def golden_pixel_rig() -> tuple[Cameras, torch.Tensor, torch.Tensor]:
+    g = {k: torch.tensor(PIX[k]) for k in ("K", "R", "t", "dist", "size", "noisy", "weights")}
+    return Cameras.create(g["K"], g["R"], g["t"], g["dist"], g["size"]), g["noisy"], g["weights"]
+
+
+def test_pixel_dlt_matches_numpy_reference_on_mixed_focal_rig():
+    # golden: numpy lstsq of the weighted pixel-space DLT on cv2.undistortPoints pixels, focal lengths 800-1,900 px
+    cams, x, w = golden_pixel_rig()
+    r = triangulate(cams, x, w)
+    assert r.valid.all()
+    torch.testing.assert_close(r.points, torch.tensor(PIX["dlt_pixel"]), atol=1e-9, rtol=0)
+
+
+def _numpy_pixel_dlt(cams: Cameras, x: torch.Tensor, w: torch.Tensor) -> np.ndarray:
+    """Independent reference (no distortion): rows w (u P3 - P1), w (v P3 - P2) of P = K [R | t], numpy lstsq."""
+    P = (cams.K @ torch.cat([cams.R, cams.t.unsqueeze(-1)], -1)).numpy()
+    x, w = x.numpy(), w.numpy()
+    out = []
+    for n in range(x.shape[1]):
+        A = np.concatenate([w[v, n] * (x[v, n, :, None] * P[v, 2:3] - P[v, :2]) for v in range(len(P))])
+        out.append(np.linalg.lstsq(A[:, :3], -A[:, 3], rcond=None)[0])
+    return np.array(out)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), V=st.integers(2, 6), data=st.data())
+def test_pixel_dlt_matches_numpy_reference_on_random_mixed_focal_rigs(seed, V, data):
+    focal = torch.tensor(data.draw(st.lists(st.floats(300, 3000), min_size=V, max_size=V)), dtype=torch.float64)
+    base = random_rig(seed, V=V, distortion=False)
+    K = base.K.clone()
+    K[:, 0, 0], K[:, 1, 1] = focal, focal * (K[:, 1, 1] / K[:, 0, 0])
+    cams = Cameras(K, base.R, base.t, base.dist, base.size)
+    x = noisy(cams.project(random_points(seed, 12).expand(V, -1, 3)), 3.0, seed)
+    w = torch.rand(V, 12, generator=torch.Generator().manual_seed(seed), dtype=x.dtype) + 0.05
+    r = triangulate(cams, x, w)
+    np.testing.assert_allclose(r.points.numpy(), _numpy_pixel_dlt(cams, x, w), atol=1e-8, rtol=0)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000), V=st.integers(2, 6), data=st.data())
+def test_zooming_a_view_equals_scaling_its_weight(seed, V, data):
+    # rows are in each view's pixels: an image zoomed by s (K' = diag(s, s, 1) K) scales that view's residuals by s,
+    # exactly as a weight s does; a shift of the image (a crop) changes nothing
+    zoom = torch.tensor(data.draw(st.lists(st.floats(0.25, 4.0), min_size=V, max_size=V)), dtype=torch.float64)
+    shift = torch.tensor(data.draw(st.lists(st.floats(-500, 500), min_size=2 * V, max_size=2 * V)), dtype=torch.float64)
+    cams = random_rig(seed, V=V)
+    x = noisy(cams.project(random_points(seed, 10).expand(V, -1, 3)), 2.0, seed)
+    w = torch.rand(V, 10, generator=torch.Generator().manual_seed(seed), dtype=x.dtype) + 0.1
+    A = torch.zeros(V, 3, 3, dtype=torch.float64)
+    A[:, 0, 0], A[:, 1, 1], A[:, 2, 2] = zoom, zoom, 1.0
+    A[:, :2, 2] = shift.view(V, 2)
+    zoomed = cams.transform_image(A, cams.size * zoom[:, None])
+    xz = x * zoom[:, None, None] + shift.view(V, 1, 2)
+    a = triangulate(zoomed, xz, w)
+    b = triangulate(cams, x, w * zoom[:, None])
+    torch.testing.assert_close(a.points, b.points, atol=1e-9, rtol=0)
+
+
+def test_pixel_rows_beat_normalised_rows_on_a_mixed_focal_rig():
+    # equal pixel noise in an 800 px and a 1,900 px camera: the long lens sees the point more precisely; rows in
+    # normalised coordinates (= pixel rows weighted by 1 / f) ignore that
+    V, N = 4, 3000
+    base = random_rig(13, V=V)
+    K = base.K.clone()
+    f = torch.tensor([800.0, 1900.0, 800.0, 1900.0], dtype=torch.float64)
+    K[:, 0, 0], K[:, 1, 1] = f, f
+    cams = Cameras(K, base.R, base.t, base.dist, base.size)
+    X = random_points(13, N)
+    x = noisy(cams.project(X.expand(V, -1, 3)), 2.0, 13)
+    pix = (triangulate(cams, x).points - X).norm(dim=-1).mean()
+    norm = (triangulate(cams, x, (1 / f)[:, None].expand(V, N).contiguous()).points - X).norm(dim=-1).mean()
+    assert pix < 0.95 * norm

@@ -1,27 +1,35 @@
-"""Batched N-view triangulation: weighted linear DLT and RANSAC (the paper's baseline).
+"""Batched N-view triangulation: weighted linear DLT and RANSAC (the paper's baseline), residuals in pixels.
 
 Both functions take image pixels *with* distortion, undistort them with the cameras' own coefficients, and solve
 every frame, joint and point of the call at once (no Python loop over points).
 
-Conditioning (Hartley normalisation). The linear system of each view is built in normalised camera coordinates
-(``K^-1`` applied to the undistorted pixel: origin at the principal point, unit focal length, so rows of every view
-have the same scale whatever the image size or crop), and the world is normalised by a similarity that moves the
-centroid of the camera centres to the origin and scales their mean distance to it to 1. The per-point normal
-matrix ``A^T W^2 A`` (4x4) is assembled with one matrix product, float64, without building the (*, N, 2V, 4)
-system.
+Rows in pixels. The two DLT rows of a view are built from its undistorted *pixels*: with ``A = K[:2, :2]`` (focal
+lengths, skew, any crop rotation) the rows are ``A (x_n P_3 - P_{1,2})`` for the normalised point ``x_n`` and
+``P = [R | t]``, so a row's residual is (depth) x (pixel error in that camera's own image). A 1,900 px camera
+therefore counts 1,900 / 800 times as much as an 800 px one for the same angular error, as a pixel-space DLT
+(OpenCV's ``triangulatePoints``) does; rows in normalised coordinates would count them the same.
+
+Conditioning (Hartley-style). The principal point is moved to the origin of every view (a translation of each
+view's image does not change its residuals), all pixels of a batch item are divided by one common scale (the mean
+focal length of its views: a uniform scale of every row leaves the solution unchanged), and the world is
+normalised by a similarity that moves the centroid of the camera centres to the origin and scales their mean
+distance to it to 1. Per-view image scalings, which would make the rows unitless per view, are *not* applied: they
+would change which residual is minimised. The per-point normal matrix ``A^T W^2 A`` (4x4) is assembled with one
+matrix product, float64, without building the (*, N, 2V, 4) system.
 
 Solvers (``method``):
 - ``"linear"`` (default): the inhomogeneous least-squares DLT (``X_4 = 1``, Hartley & Zisserman 12.2), solved in
   closed form. It is affine-invariant: the result does not depend on the world frame or unit, and a view with
-  weight 0 is exactly a removed view (the homogeneous form is not invariant, so its result moves by ~1e-5 m when
-  an unused camera changes the normalisation). In the normalised frame it agrees with the homogeneous DLT to ~1e-5
-  of the rig size on noisy data.
+  weight 0 is exactly a removed view. It equals the inhomogeneous pixel-space DLT built from ``K [R | t]``.
 - ``"inverse"``: the homogeneous DLT (``min |W A X|, |X| = 1``), the smallest eigenvector found by inverse iteration
   started at the linear solution (3 steps, ~1e-7 relative).
 - ``"eigh"``: the homogeneous DLT by LAPACK ``eigh`` (reference; slowest).
 Everything is differentiable with respect to points, weights and cameras.
 
-Weights multiply the two DLT rows of a view (as in Pose2Sim); a weight of 0 or a non-finite point removes the view.
+Weights multiply the two DLT rows of a view (as in Pose2Sim), so the linear cost is
+``sum_v (w_v z_v e_v)^2 / f^2`` with ``e_v`` the view's pixel error, ``z_v`` its depth and ``f`` the common scale;
+a weight of 0 or a non-finite point removes the view. For the reprojection error itself (no depth factor, a
+robust loss) use ``adafuse.geometry.refine.refine_points`` on the result.
 """
 
 from __future__ import annotations
@@ -96,36 +104,79 @@ def _check(cams: Cameras, points: Tensor, weights: Tensor | None) -> tuple[Camer
             weights = weights.expand(*lead, V, N)
         except RuntimeError:
             raise ShapeError(f"weights shape {tuple(weights.shape)} does not broadcast to {(*lead, V, N)}") from None
-        if bool(torch.isnan(weights).any()) or bool((weights < 0).any()):
-            raise ShapeError("weights must be finite and >= 0 (use 0 to ignore a view), got NaN or negative values")
+        for bad, what in ((torch.isnan(weights), "NaN"), (torch.isinf(weights), "inf"), (weights < 0, "negative")):
+            n_bad = int(bad.sum())
+            if n_bad:
+                raise ShapeError(f"weights must be finite and >= 0 (use 0 to ignore a view), got {n_bad} {what} value(s)")
     return cams, points, weights
 
 
+def _empty(points: Tensor) -> Triangulation:
+    """Outputs for a call without points (N = 0 or an empty batch): points (*, V, 0 or N, 2) -> empty fields."""
+    lead, V, N = points.shape[:-3], points.shape[-3], points.shape[-2]
+    dev = points.device
+    return Triangulation(
+        torch.empty(*lead, N, 3, dtype=points.dtype, device=dev),
+        torch.empty(*lead, V, N, dtype=points.dtype, device=dev),
+        torch.zeros(*lead, N, dtype=torch.int64, device=dev),
+        torch.zeros(*lead, N, dtype=torch.bool, device=dev),
+        torch.zeros(*lead, V, N, dtype=torch.bool, device=dev),
+    )
+
+
 def _prepare(cams: Cameras, points: Tensor, weights: Tensor | None, checked: bool = False):
-    """Check (unless ``checked``), undistort. Returns (cams64, points, (xu, xv) planar normalised, w, usable, lead)."""
+    """Check (unless ``checked``), undistort. Returns (cams64, points, (xu, xv), w, usable, lead).
+
+    (xu, xv) (*, V, N) are the undistorted pixels relative to each principal point, divided by the common scale of
+    ``_image_scale``."""
     if not checked:
         cams, points, weights = _check(cams, points, weights)
     lead = points.shape[:-3]
-    finite = torch.isfinite(points).all(-1)
+    finite = torch.isfinite(points[..., 0] + points[..., 1])  # one pass: a sum is finite iff both terms are
     if weights is None:
         w = finite.to(torch.float64)
     else:
         w = torch.where(finite, weights.to(torch.float64), torch.zeros((), dtype=torch.float64))
     cams64 = cams.to(dtype=torch.float64)
     p64 = points.to(torch.float64)
-    if not bool(finite.all()):
+    all_finite = bool(finite.all())
+    if not all_finite:
         p64 = torch.where(finite.unsqueeze(-1), p64, torch.zeros((), dtype=torch.float64))
     xn = cams64.undistort_points(p64, normalized=True)
-    ok = torch.isfinite(xn).all(-1) & finite
+    A = _image_scale(cams64).unsqueeze(-3)  # (*, V, 1, 2, 2): rows in (conditioned) pixels of each view
+    x0, x1 = xn[..., 0], xn[..., 1]
+    if bool((cams64.K[..., 0, 1] == 0).all()) and bool((cams64.K[..., 1, 0] == 0).all()):  # no skew: 2 passes
+        xu, xv = A[..., 0, 0] * x0, A[..., 1, 1] * x1
+    else:
+        xu = A[..., 0, 0] * x0 + A[..., 0, 1] * x1
+        xv = A[..., 1, 0] * x0 + A[..., 1, 1] * x1
+    ok = torch.isfinite(xu + xv)  # not converged undistortion: NaN
+    if not all_finite:
+        ok = ok & finite
     if not bool(ok.all()):
-        xn = torch.where(ok.unsqueeze(-1), xn, torch.zeros((), dtype=torch.float64))
-        w = torch.where(ok, w, torch.zeros((), dtype=torch.float64))
+        zero = torch.zeros((), dtype=torch.float64)
+        xu, xv = torch.where(ok, xu, zero), torch.where(ok, xv, zero)
+        w = torch.where(ok, w, zero)
     usable = ok & (w > 0)
-    return cams64, points, (xn[..., 0], xn[..., 1]), w, usable, lead
+    return cams64, points, (xu, xv), w, usable, lead
+
+
+def _image_scale(cams: Cameras) -> Tensor:
+    """(*, V) cameras -> (*, V, 2, 2): ``K[:2, :2]`` divided by the batch item's mean focal length.
+
+    Multiplying a view's normalised rows by it puts their residuals in that view's pixels; the common divisor only
+    conditions the numbers (a uniform scale of all rows does not change the solution).
+    """
+    A = cams.K[..., :2, :2]
+    f = torch.linalg.det(A).abs().sqrt().mean(-1)  # (*)
+    return A / f.clamp_min(1e-300)[..., None, None, None]
 
 
 def _normalised_projections(cams: Cameras) -> tuple[Tensor, Tensor, Tensor]:
-    """World similarity X = c + s Y and the projections ``[R | (R c + t) / s]`` acting on Y.
+    """World similarity X = c + s Y and the pixel-row projections ``diag(A, 1) [R | (R c + t) / s]`` acting on Y.
+
+    ``A`` is ``_image_scale``: the rows ``x P_3 - P_{1,2}`` built from these ``P`` and the conditioned pixels of
+    ``_prepare`` have residuals in each view's own pixels.
 
     Returns: P (*, V, 3, 4), c (*, 3), s (*).
     """
@@ -134,11 +185,12 @@ def _normalised_projections(cams: Cameras) -> tuple[Tensor, Tensor, Tensor]:
     s = (C - c.unsqueeze(-2)).norm(dim=-1).mean(-1)
     s = torch.where(s > 1e-9, s, torch.ones_like(s))
     tt = ((cams.R @ c.unsqueeze(-2).unsqueeze(-1)).squeeze(-1) + cams.t) / s[..., None, None]
-    return torch.cat([cams.R, tt.unsqueeze(-1)], -1), c, s
+    P = torch.cat([cams.R, tt.unsqueeze(-1)], -1)
+    return torch.cat([_image_scale(cams) @ P[..., :2, :], P[..., 2:, :]], -2), c, s
 
 
 def _view_blocks(P: Tensor, xn: Tensor) -> Tensor:
-    """DLT rows ``x P3 - P1``, ``y P3 - P2``: P (*, V, 3, 4), xn (*, V, N, 2) -> (*, V, N, 2, 4) (reference form)."""
+    """DLT rows ``x P3 - P1``, ``y P3 - P2``: P (*, V, 3, 4), x (*, V, N, 2) -> (*, V, N, 2, 4) (reference form)."""
     P = P.unsqueeze(-3)  # (*, V, 1, 3, 4)
     return xn.unsqueeze(-1) * P[..., 2:3, :] - P[..., :2, :]
 
@@ -163,7 +215,7 @@ def _quadrics(P: Tensor) -> Tensor:
 
 
 def _coefficients(xu: Tensor, xv: Tensor) -> Tensor:
-    """Planar normalised points xu, xv (*, V, N) -> coefficients (*, V, 4, N) ``[x^2 + y^2, x, y, 1]``."""
+    """Planar conditioned pixels xu, xv (*, V, N) -> coefficients (*, V, 4, N) ``[x^2 + y^2, x, y, 1]``."""
     return torch.stack([xu * xu + xv * xv, xu, xv, torch.ones_like(xu)], -2)
 
 
@@ -229,7 +281,7 @@ def _solve(M: Tensor, c: Tensor, s: Tensor, method: str) -> tuple[Tensor, Tensor
     else:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     X = c.unsqueeze(-2) + s[..., None, None] * Y
-    ok = ok & torch.isfinite(X).all(-1)
+    ok = ok & torch.isfinite(X.sum(-1))
     return X, ok
 
 
@@ -296,6 +348,8 @@ def triangulate(cams: Cameras, points: Tensor, weights: Tensor | None = None, me
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     cams, points, weights = _check(cams, points, weights)
+    if points.numel() == 0:
+        return _empty(points)
     V, N = points.shape[-3], points.shape[-2]
     step = max(1024, _BLOCK // max(1, V * math.prod(points.shape[:-3])))
     if N <= step:
@@ -372,6 +426,8 @@ def triangulate_ransac(
     if min_inliers < 2:
         raise ShapeError(f"min_inliers must be >= 2, got {min_inliers}")
     cams, points, weights = _check(cams, points, weights)
+    if points.numel() == 0:
+        return _empty(points)
     lead = points.shape[:-3]
     V, N = points.shape[-3], points.shape[-2]
     pi, pj = _pairs(V, points.device)

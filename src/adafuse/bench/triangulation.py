@@ -32,9 +32,12 @@ import torch
 
 from adafuse.geometry.camera import Cameras
 from adafuse.geometry.conversions import matrix_to_rodrigues
+from adafuse.geometry.refine import refine_points
 from adafuse.geometry.triangulation import triangulate, triangulate_ransac
 
 THRESHOLD_PX = 10.0
+REFINE_SCALE_PX = 5.0
+REFINE_OPTIMUM_POINTS = 200  # points re-solved by scipy.optimize.least_squares for the optimum check
 OUTLIER_FRACTION = 0.2
 NOISE_PX = 1.0
 
@@ -149,6 +152,34 @@ def _run_aniposelib(cams: Cameras, pts: torch.Tensor, n_ransac: int) -> dict | N
         return {"available": True, **info, "dlt": res["dlt"], "ransac": res["ransac"]}
 
 
+def _refine_vs_optimum(cams: Cameras, pts: torch.Tensor, rr, n: int) -> dict:
+    """Squared pixel cost of ``refine_points`` (RANSAC inliers, from RANSAC's point) over scipy's optimum, n points."""
+    from scipy.optimize import least_squares
+
+    inl = rr.inliers[:, :n]
+    obs = pts[:, :n]
+    ours = refine_points(cams, obs, inl.to(obs.dtype), rr.points[:n])
+    ratios, gaps = [], []
+    for i in range(n):
+        views = torch.nonzero(inl[:, i]).squeeze(-1)
+        c, o = cams[views], obs[views, i]
+
+        def fun(x, c=c, o=o):
+            return (c.project(torch.as_tensor(x).view(1, 1, 3).expand(len(views), 1, 3))[:, 0] - o).flatten().numpy()
+
+        opt = least_squares(fun, rr.points[i].numpy(), method="lm", xtol=1e-14, ftol=1e-14)
+        cost_opt = float((opt.fun**2).sum())
+        cost_ours = float((fun(ours.points[i].numpy()) ** 2).sum())
+        ratios.append(cost_ours / max(cost_opt, 1e-300))
+        gaps.append(float(np.linalg.norm(opt.x - ours.points[i].numpy())) * 1000)
+    return {
+        "refine_optimum_points": n,
+        "refine_cost_over_optimum_mean": statistics.fmean(ratios),
+        "refine_cost_over_optimum_max": max(ratios),
+        "refine_distance_to_optimum_max_mm": max(gaps),
+    }
+
+
 def run(args: argparse.Namespace) -> dict:
     quick = bool(getattr(args, "quick", False))
     seed = int(getattr(args, "seed", 0))
@@ -168,11 +199,16 @@ def run(args: argparse.Namespace) -> dict:
     }
     dlt_fn = lambda: triangulate(cams, pts)  # noqa: E731
     ransac_fn = lambda: triangulate_ransac(cams, pts, threshold_px=THRESHOLD_PX, seed=seed)  # noqa: E731
+    dlt0 = dlt_fn()
+    # robust refinement from the plain DLT (outlier views included): the hard case, every iteration used
+    refine_fn = lambda: refine_points(cams, pts, None, dlt0.points, loss="huber", scale_px=REFINE_SCALE_PX)  # noqa: E731
     try:
         # single thread: robust to a shared machine (CPU seconds = what one dedicated core does)
         torch.set_num_threads(1)
         w1, c1, dlt = _time(dlt_fn, repeats)
         wr1, cr1, rr = _time(ransac_fn, max(1, repeats // 2))
+        wf1, cf1, rf = _time(refine_fn, max(1, repeats // 2))
+        wfr, cfr, rfr = _time(lambda: refine_points(cams, pts, rr.inliers.to(pts.dtype), rr.points), max(1, repeats // 2))
         w32, _, _ = _time(lambda: triangulate(cams.to(dtype=torch.float32), pts.float()), repeats)
         nodist = cams.without_distortion()
         pts_nd = nodist.project(X.expand(4, -1, 3)) + (pts - cams.project(X.expand(4, -1, 3)))
@@ -181,6 +217,10 @@ def run(args: argparse.Namespace) -> dict:
         result.update(
             {
                 "dlt_points_per_s_1_thread": N / w1,
+                "refine_points_per_s_1_thread": N / wf1,
+                "refine_points_per_cpu_s": N / cf1,
+                "refine_after_ransac_points_per_s_1_thread": N / wfr,
+                "refine_after_ransac_points_per_cpu_s": N / cfr,
                 "dlt_points_per_cpu_s": N / c1,
                 "ransac_points_per_s_1_thread": N / wr1,
                 "ransac_points_per_cpu_s": N / cr1,
@@ -204,8 +244,13 @@ def run(args: argparse.Namespace) -> dict:
     false_rej = (~rr.inliers & ~outlier).sum() / (~outlier).sum()
     result.update(
         {
-            "dlt_points_per_s": N / wd,
-            "ransac_points_per_s": N / wrd,
+            "dlt_points_per_s": N / w1,
+            "refine_points_per_s": N / wf1,
+            "ransac_points_per_s": N / wr1,
+            "dlt_points_per_s_all_threads": N / wd,
+            "ransac_points_per_s_all_threads": N / wrd,
+            "refine_huber_from_dlt_mean_error_mm": _err_mm(rf.points, X),
+            "refine_squared_after_ransac_mean_error_mm": _err_mm(rfr.points, X),
             "dlt_mean_error_mm": _err_mm(dlt.points, X),
             "dlt_mean_error_mm_points_without_outlier": _err_mm(dlt.points[~has_out], X[~has_out]),
             "ransac_mean_error_mm": _err_mm(rr.points, X),
@@ -218,6 +263,7 @@ def run(args: argparse.Namespace) -> dict:
             ),
         }
     )
+    result.update(_refine_vs_optimum(cams, pts, rr, REFINE_OPTIMUM_POINTS if not quick else 50))
     n_r = 300 if quick else 2000
     ani = _run_aniposelib(cams, pts, n_r)
     if ani is not None and ani.get("available"):
@@ -242,6 +288,8 @@ def run(args: argparse.Namespace) -> dict:
         result["aniposelib"] = ani["reason"] if ani else "not run"
     result["goals_met"] = {
         "dlt_ge_1e6_points_per_s": result["dlt_points_per_s"] >= 1e6,
+        "refine_ge_2e5_points_per_s": result["refine_points_per_s"] >= 2e5,
         "ransac_ge_1e5_points_per_s": result["ransac_points_per_s"] >= 1e5,
+        "refine_within_1_percent_of_pixel_optimum": result["refine_cost_over_optimum_max"] <= 1.01,
     }
     return result

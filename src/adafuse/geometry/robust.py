@@ -1,0 +1,132 @@
+"""Consensus triangulation besides RANSAC: Pose2Sim's camera-exclusion rule, batched.
+
+Pose2Sim (``triangulation_from_best_cameras``) triangulates every joint with its confidence-weighted DLT from all
+cameras; while the mean reprojection error of the cameras used is above a threshold, it tries every way of leaving
+out one more camera and keeps the best subset of that level, down to a minimum number of cameras. The rule here is
+the same, computed for every point and subset at once (no Python loop over points): the weighted normal matrix of a
+subset is the sum of its views' matrices, so every subset is one matrix product and one closed-form 3x3 solve.
+
+Difference from Pose2Sim's code: the levels count *usable* views left out (a view already missing for a point is
+not a candidate), and a point that never gets below the threshold keeps the best subset of its last level (two
+views by default), as Pose2Sim does.
+"""
+
+from __future__ import annotations
+
+import math
+from itertools import combinations
+
+import torch
+from torch import Tensor
+
+from adafuse.errors import ShapeError
+from adafuse.geometry.camera import Cameras
+from adafuse.geometry.triangulation import (
+    Triangulation,
+    _check,
+    _coefficients,
+    _empty,
+    _finish,
+    _normal_matrix,
+    _normalised_projections,
+    _prepare,
+    _project_planar,
+    _quadrics,
+    _solve,
+)
+
+__all__ = ["triangulate_exclusion"]
+
+_BLOCK = 1 << 17  # subset x view x point elements per chunk
+
+
+def _subsets(V: int, max_excluded: int, device) -> Tensor:
+    """(S, V) bool masks of the views *kept*: every subset leaving out 0..max_excluded views (level order)."""
+    masks = []
+    for k in range(max_excluded + 1):
+        for out in combinations(range(V), k):
+            m = [True] * V
+            for v in out:
+                m[v] = False
+            masks.append(m)
+    return torch.tensor(masks, dtype=torch.bool, device=device)
+
+
+def triangulate_exclusion(
+    cams: Cameras,
+    points: Tensor,
+    weights: Tensor | None = None,
+    threshold_px: float = 15.0,
+    min_views: int = 2,
+    max_excluded: int | None = None,
+) -> Triangulation:
+    """Pose2Sim's camera exclusion: leave out ever more views until the mean reprojection error is below a threshold.
+
+    Args:
+        cams: cameras (*, V).
+        points: (*, V, N, 2) image pixels with distortion; NaN = missing view.
+        weights: (*, V, N) DLT row weights (Pose2Sim: the 2D likelihoods), 0 = ignored; None: 1.
+        threshold_px: Pose2Sim's ``error_threshold_triangulation`` (mean pixel error of the views used).
+        min_views: Pose2Sim's ``min_cameras_for_triangulation`` (>= 2).
+        max_excluded: leave out at most this many views (None: down to ``min_views``). The subsets of a level are
+            ``C(V, k)``; a rig of more than 8 views needs a bound (the number of subsets is checked).
+
+    Returns:
+        ``Triangulation``; ``inliers`` (*, V, N) are the views of the chosen subset.
+    """
+    if not (isinstance(threshold_px, (int, float)) and threshold_px > 0):
+        raise ShapeError(f"threshold_px must be > 0, got {threshold_px!r}")
+    if not isinstance(min_views, int) or min_views < 2:
+        raise ShapeError(f"min_views must be an int >= 2, got {min_views!r}")
+    cams, points, weights = _check(cams, points, weights)
+    if points.numel() == 0:
+        return _empty(points)
+    V, N = points.shape[-3], points.shape[-2]
+    kmax = max(0, V - min_views) if max_excluded is None else min(int(max_excluded), max(0, V - min_views))
+    n_sub = sum(math.comb(V, k) for k in range(kmax + 1))
+    if n_sub > 4096:
+        raise ShapeError(f"{V} views with up to {kmax} left out is {n_sub} subsets; pass max_excluded (<= 4096 subsets)")
+    keep = _subsets(V, kmax, points.device)  # (S, V)
+    cams64, points, (xu, xv), w, usable, lead = _prepare(cams, points, weights, checked=True)
+    P, c, s = _normalised_projections(cams64)
+    Q = _quadrics(P)
+    coef = _coefficients(xu, xv)
+    Mv = Q @ (coef * (w * w).unsqueeze(-2))  # (*, V, 16, N) weighted per-view normal matrices
+    obs = points.to(torch.float64)
+    ou, ov = obs[..., 0].unsqueeze(-3), obs[..., 1].unsqueeze(-3)  # (*, 1, V, N)
+    S = keep.shape[0]
+    keep_f = keep.to(torch.float64)
+    chunk = max(64, _BLOCK // max(1, S * V * math.prod(lead)))
+    chosen = torch.empty_like(usable)
+    for n0 in range(0, N, chunk):
+        sl = slice(n0, n0 + chunk)
+        u = usable[..., sl]  # (*, V, n)
+        Mc = Mv[..., sl]
+        n = Mc.shape[-1]
+        Ms = (keep_f @ Mc.flatten(-2)).unflatten(-1, (16, n))  # (*, S, 16, n)
+        X, ok = _solve(Ms, c.unsqueeze(-2), s.unsqueeze(-1), "linear")  # (*, S, n, 3)
+        pu, pv, _ = _project_planar(cams64, X, hypotheses=True)  # (*, S, V, n)
+        err = torch.hypot(pu - ou[..., sl], pv - ov[..., sl])
+        used = keep.view(S, V, 1) & u.unsqueeze(-3)  # (*, S, V, n)
+        n_used = used.sum(-2)  # (*, S, n)
+        mean_err = torch.where(used, torch.nan_to_num(err, nan=float("inf")), 0.0).sum(-2) / n_used.clamp_min(1)
+        level = (~keep.view(S, V, 1) & u.unsqueeze(-3)).sum(-2)  # usable views left out: (*, S, n)
+        cand = ok & (n_used >= min_views)  # subsets that differ only in views missing anyway tie: argmin takes one
+        inf = torch.full_like(mean_err, float("inf"))
+        e = torch.where(cand, mean_err, inf)
+        big = S * V + 1
+        # first level with an error below the threshold; else the last level a point can reach
+        below = cand & (e <= threshold_px)
+        first = torch.where(below, level, torch.full_like(level, big)).amin(-2, keepdim=True)
+        last = torch.where(cand, level, torch.full_like(level, -1)).amax(-2, keepdim=True)
+        target = torch.where(first < big, first, last)
+        score = torch.where(cand & (level == target), e, inf)
+        best = score.argmin(-2, keepdim=True)  # (*, 1, n)
+        pick = torch.gather(used, -3, best.unsqueeze(-2).expand(*best.shape[:-2], 1, V, n)).squeeze(-3)
+        none = ~cand.any(-2)  # fewer than min_views usable views: report them, the result is invalid
+        chosen[..., sl] = torch.where(none.unsqueeze(-2), u, pick)
+    wr = w * chosen.to(w.dtype)
+    M = _normal_matrix(coef, Q, wr * wr)
+    X, ok = _solve(M, c, s, "linear")
+    n_ok = chosen.sum(-2) >= min_views
+    return _finish(cams64, points, X, ok & n_ok, chosen, points.dtype)

@@ -1,0 +1,94 @@
+from itertools import combinations
+
+import pytest
+import torch
+from hypothesis import given, settings, strategies as st
+
+from adafuse.errors import ShapeError
+from adafuse.geometry.robust import triangulate_exclusion
+from adafuse.geometry.triangulation import triangulate
+from geom_rigs import random_points, random_rig
+
+
+def noisy(x: torch.Tensor, sigma: float, seed: int = 0) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    return x + sigma * torch.randn(x.shape, generator=g, dtype=x.dtype)
+
+
+def pose2sim_reference(cams, x, w, threshold, min_views):
+    """Pose2Sim's while loop, one point at a time with the plain DLT (a slow, independent spelling of the rule)."""
+    V, N = x.shape[0], x.shape[1]
+    out = torch.full((N, 3), float("nan"), dtype=x.dtype)
+    kept = torch.zeros(V, N, dtype=torch.bool)
+    for n in range(N):
+        avail = [v for v in range(V) if w[v, n] > 0 and torch.isfinite(x[v, n]).all()]
+        if len(avail) < min_views:
+            continue
+        off, best = 0, None
+        while True:
+            level = []
+            for sub in combinations(avail, len(avail) - off):
+                idx = torch.tensor(sub)
+                r = triangulate(cams[idx], x[idx, n : n + 1], w[idx, n : n + 1])
+                if r.valid.all():
+                    level.append((float(r.reprojection_error[:, 0].mean()), sub, r.points[0]))
+            if level:
+                best = min(level, key=lambda t: t[0])
+            if (best is not None and best[0] <= threshold) or len(avail) - off - 1 < min_views:
+                break
+            off += 1
+        out[n] = best[2]
+        kept[list(best[1]), n] = True
+    return out, kept
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000), V=st.integers(3, 6), threshold=st.floats(3.0, 30.0))
+def test_matches_a_per_point_spelling_of_pose2sims_rule(seed, V, threshold):
+    N = 12
+    cams = random_rig(seed, V=V)
+    X = random_points(seed, N)
+    x = noisy(cams.project(X.expand(V, -1, 3)), 2.0, seed)
+    g = torch.Generator().manual_seed(seed)
+    w = 0.2 + torch.rand(V, N, generator=g, dtype=x.dtype)
+    wrong = torch.rand(V, N, generator=g) < 0.25
+    x = torch.where(wrong.unsqueeze(-1), x + 40 + 100 * torch.rand(V, N, 2, generator=g, dtype=x.dtype), x)
+    w[torch.rand(V, N, generator=g) < 0.1] = 0
+    ref, kept = pose2sim_reference(cams, x, w, threshold, 2)
+    r = triangulate_exclusion(cams, x, w, threshold_px=threshold)
+    ok = torch.isfinite(ref).all(-1)
+    assert torch.equal(r.valid, ok)
+    torch.testing.assert_close(r.points[ok], ref[ok], atol=1e-9, rtol=0)
+    assert torch.equal(r.inliers[:, ok], kept[:, ok])
+
+
+def test_clean_views_are_all_kept_and_a_wrong_view_is_left_out():
+    V, N = 5, 100
+    cams = random_rig(31, V=V)
+    X = random_points(31, N)
+    x = noisy(cams.project(X.expand(V, -1, 3)), 1.0, 31)
+    r = triangulate_exclusion(cams, x)
+    assert r.inliers.all()
+    torch.testing.assert_close(r.points, triangulate(cams, x).points, atol=1e-12, rtol=0)
+    x[2, ::2] += torch.tensor([150.0, -80.0], dtype=x.dtype)
+    r = triangulate_exclusion(cams, x, threshold_px=10.0)
+    assert not r.inliers[2, ::2].any() and r.inliers[:, 1::2].all()
+    assert (r.points - X).norm(dim=-1).max() < 0.01
+
+
+def test_batched_and_bad_inputs():
+    V, B, J = 4, 3, 5
+    cams = random_rig(32, V=V)
+    X = random_points(32, B * J).view(B, J, 3)
+    x = noisy(cams.project(X.unsqueeze(1).expand(B, V, J, 3)), 1.0, 32)
+    x[1, 0] += 200
+    r = triangulate_exclusion(cams, x)
+    assert r.points.shape == (B, J, 3) and r.inliers.shape == (B, V, J)
+    assert not r.inliers[1, 0].any() and r.inliers[0].all()
+    with pytest.raises(ShapeError, match="min_views"):
+        triangulate_exclusion(cams, x, min_views=1)
+    with pytest.raises(ShapeError, match="threshold_px"):
+        triangulate_exclusion(cams, x, threshold_px=0)
+    big = random_rig(33, V=14)
+    with pytest.raises(ShapeError, match="subsets"):
+        triangulate_exclusion(big, torch.zeros(14, 2, 2, dtype=torch.float64))

@@ -6,7 +6,16 @@ validation, ``adafuse infer`` (video, image and keypoint inputs), the demo and t
 docs/ is therefore what a user of ``adafuse infer`` gets with the same heatmaps and settings.
 
 A method is a fusion (``adafuse.fusion.fuse``: nofuse, heuristicfuse, scorefuse, adafuse) followed by a
-triangulator (the weighted DLT or RANSAC of ``adafuse.geometry.triangulation``); ``METHODS`` lists them.
+triangulator (``TRIANGULATORS``: the weighted DLT or RANSAC of ``adafuse.geometry.triangulation``, Pose2Sim's
+camera exclusion of ``adafuse.geometry.robust``); ``METHODS`` lists them. Besides the paper's five:
+
+- ``adafuse+ransac``, ``scorefuse+ransac``, ``adafuse+exclusion``: the robust stage after fusion: the fused 2D
+  joints go into a consensus estimator, so a confidently wrong view is left out after fusion has done its part;
+- ``dlt``: the plain confidence-weighted DLT of the 2D detections (the input keypoints when the engine is given
+  them, as ``adafuse infer --keypoints`` does; NoFuse's 2D joints otherwise), what most pipelines do today;
+- ``pose2sim``: the same detections and weights with Pose2Sim's camera-exclusion rule.
+
+``EngineConfig.refine`` adds a non-linear refinement in pixels (``adafuse.geometry.refine``) after any of them.
 
 The view-weight rule is an explicit setting (``EngineConfig.view_weights``):
 
@@ -27,11 +36,13 @@ from typing import Any, Callable, Sequence
 import torch
 from torch import Tensor
 
-from adafuse.config.engine import VIEW_WEIGHTS, EngineConfig
+from adafuse.config.engine import REFINE_LOSSES, VIEW_WEIGHTS, EngineConfig
 from adafuse.config.fusion import FusionConfig
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.fusion import FusionOutput, fuse_methods, to_image
 from adafuse.geometry.camera import Cameras
+from adafuse.geometry.refine import refine_points
+from adafuse.geometry.robust import triangulate_exclusion
 from adafuse.geometry.triangulation import Triangulation, triangulate, triangulate_ransac
 
 __all__ = ["Method", "METHODS", "Reconstruction", "reconstruct", "reconstruct_methods", "method_names", "label"]
@@ -47,7 +58,12 @@ def _ransac(cams: Cameras, points: Tensor, weights: Tensor, cfg: EngineConfig) -
     return triangulate_ransac(cams, points, weights, threshold_px=cfg.ransac_threshold_px, seed=cfg.seed)
 
 
-TRIANGULATORS: dict[str, Triangulator] = {"dlt": _dlt, "ransac": _ransac}
+def _exclusion(cams: Cameras, points: Tensor, weights: Tensor, cfg: EngineConfig) -> Triangulation:
+    return triangulate_exclusion(cams, points, weights, threshold_px=cfg.exclusion_threshold_px,
+                                 min_views=cfg.exclusion_min_views)
+
+
+TRIANGULATORS: dict[str, Triangulator] = {"dlt": _dlt, "ransac": _ransac, "exclusion": _exclusion}
 
 
 @dataclass(frozen=True)
@@ -61,6 +77,8 @@ class Method:
         triangulator: key of ``TRIANGULATORS``.
         view_weights: a rule from ``VIEW_WEIGHTS`` this method always uses, or None (the call's rule).
         paper: the method is one of the paper's five.
+        detections: triangulate the input 2D detections when the engine is given them (the fusion's 2D joints
+            otherwise); the fusion still decides which views are usable and their confidence.
     """
 
     name: str
@@ -69,6 +87,7 @@ class Method:
     triangulator: str = "dlt"
     view_weights: str | None = None
     paper: bool = True
+    detections: bool = False
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
@@ -78,6 +97,12 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ransac", "RANSAC", "nofuse", "ransac"),
     Method("nofuse_weighted", "NoFuse + weighted DLT", "nofuse", view_weights="confidence", paper=False),
     Method("adafuse", "AdaFuse", "adafuse"),
+    Method("dlt", "DLT (confidence-weighted)", "nofuse", view_weights="confidence", paper=False, detections=True),
+    Method("pose2sim", "Pose2Sim camera exclusion", "nofuse", "exclusion", "confidence", paper=False,
+           detections=True),
+    Method("scorefuse+ransac", "ScoreFuse + RANSAC", "scorefuse", "ransac", paper=False),
+    Method("adafuse+ransac", "AdaFuse + RANSAC", "adafuse", "ransac", paper=False),
+    Method("adafuse+exclusion", "AdaFuse + camera exclusion", "adafuse", "exclusion", paper=False),
 )}
 
 
@@ -191,8 +216,7 @@ def reconstruct_methods(
     specs = [get_method(m) for m in methods]
     if any(s.fusion == "adafuse" for s in specs) and weight_net is None:
         raise AdafuseError("method 'adafuse' needs a trained weight network (--fusion / --weights CKPT)")
-    if config.view_weights not in VIEW_WEIGHTS:
-        raise AdafuseError(f"view_weights must be one of {list(VIEW_WEIGHTS)}, got {config.view_weights!r}")
+    check_config(config)
     cams_b = _check(heatmaps, affine, cams, view_mask, detections)
     fused = dict(fused or {})
     todo = sorted({s.fusion for s in specs} - set(fused))
@@ -240,22 +264,49 @@ def reconstruct(
                                detections, None if fused is None else {spec.fusion: fused})[method]
 
 
+def check_config(config: EngineConfig) -> None:
+    """``AdafuseError`` naming the first ``EngineConfig`` field that cannot work."""
+    if config.view_weights not in VIEW_WEIGHTS:
+        raise AdafuseError(f"view_weights must be one of {list(VIEW_WEIGHTS)}, got {config.view_weights!r}")
+    if config.refine_loss not in REFINE_LOSSES:
+        raise AdafuseError(f"refine_loss must be one of {list(REFINE_LOSSES)}, got {config.refine_loss!r}")
+    for key in ("refine_scale_px", "exclusion_threshold_px"):  # (RANSAC checks its own threshold)
+        if not getattr(config, key) > 0:
+            raise AdafuseError(f"{key} must be > 0, got {getattr(config, key)!r}")
+    if config.refine_iterations < 0 or config.exclusion_min_views < 2:
+        raise AdafuseError(f"refine_iterations must be >= 0 and exclusion_min_views >= 2, got "
+                           f"{config.refine_iterations} and {config.exclusion_min_views}")
+
+
 def _view_weights(rule: str, usable: Tensor, confidence: Tensor) -> Tensor:
     if rule == "usable":
         return usable.to(torch.float64)
     return torch.where(usable, confidence.to(torch.float64).clamp_min(1e-6), torch.zeros((), dtype=torch.float64))
 
 
+def _refine(cams64: Cameras, j2d: Tensor, wts: Tensor, tri: Triangulation, cfg: EngineConfig) -> Triangulation:
+    """The triangulator's points refined in pixels over the views it used (their DLT weights)."""
+    used = tri.inliers.bool() & tri.valid.unsqueeze(-2)
+    ref = refine_points(cams64, j2d, wts * used.to(wts.dtype), tri.points.to(torch.float64), loss=cfg.refine_loss,
+                        scale_px=cfg.refine_scale_px, iterations=cfg.refine_iterations)
+    # a joint the triangulator could not place stays invalid (refine only starts from finite points)
+    return ref
+
+
 def _triangulate(spec: Method, out: FusionOutput, affine: Tensor, cams64: Cameras, cfg: EngineConfig,
                  view_mask: Tensor | None, detections: Tensor | None) -> Reconstruction:
     with torch.no_grad():
         j2d = to_image(out.joints.detach(), affine.to(out.joints.dtype)).to(torch.float64)
+        if spec.detections and detections is not None:
+            j2d = detections.to(torch.float64)
         usable = out.usable.bool() & torch.isfinite(j2d).all(-1)
         if view_mask is not None:
             usable = usable & view_mask.to(usable.device).bool().unsqueeze(-1)
         rule = spec.view_weights or cfg.view_weights
         wts = _view_weights(rule, usable, out.confidence.detach())
         tri = TRIANGULATORS[spec.triangulator](cams64, j2d, wts, cfg)
+        if cfg.refine:
+            tri = _refine(cams64, j2d, wts, tri, cfg)
         err_in = None
         if detections is not None:
             proj = cams64.project(tri.points.to(torch.float64).unsqueeze(-3).expand(*j2d.shape[:-1], 3))

@@ -105,7 +105,9 @@ def test_full_evaluation_structure(cache, net, tmp_path):
     fc = default_fusion_config()
     res = E.run_evaluation(cache, fc, {"full": net, "geometry": net}, cfg, rigs=[("ring3", other, fc, net)],
                            progress=False)
-    assert set(res["methods"]) == set(METHODS)
+    # every method but dlt, which without input detections is NoFuse's joints with the confidence rule
+    # (= nofuse_weighted)
+    assert set(res["methods"]) == set(METHODS) - {"dlt"}
     for m, v in res["methods"].items():
         assert v["frames"] == 8
         assert 0 <= v["pckh_all"] <= 1 and 0 <= v["pckh_occluded"] <= 1
@@ -138,7 +140,7 @@ def test_cli_end_to_end_with_pseudo_backbone(tmp_path, cache):
                    str(tmp_path / "r.json"), "--config", str(conf), "--quick", "--quiet"])
     assert rc == 0
     data = json.loads((tmp_path / "r.json").read_text())
-    assert set(data["methods"]) == set(METHODS)
+    assert set(data["methods"]) == set(METHODS) - {"dlt"}
     assert data["settings"]["backbone"] == "gt-noisy"
     assert data["generalisation"]["ring3"]["adafuse_trained_here_mm"] is None
     text = (tmp_path / "out" / "report.md").read_text()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 VIEW_WEIGHTS = ("usable", "confidence")
+REFINE_LOSSES = ("squared", "huber", "cauchy")
 
 
 @dataclass(frozen=True)
@@ -17,8 +18,23 @@ class EngineConfig:
             views weighted by their fused heatmap maximum, as Pose2Sim weights by likelihood).
         ransac_threshold_px: inlier threshold of the RANSAC triangulator, image pixels.
         seed: RANSAC sampling seed.
+        refine: after any triangulator, refine each joint by minimising its reprojection error in pixels through
+            the distortion model (``adafuse.geometry.refine``), over the views the triangulator used, with their
+            DLT weights; off by default (docs/hard-rig.md has where it helps).
+        refine_loss: ``"squared"``, ``"huber"`` or ``"cauchy"`` of each view's pixel distance.
+        refine_scale_px: the robust loss's scale, image pixels.
+        refine_iterations: at most this many Levenberg-Marquardt iterations.
+        exclusion_threshold_px: Pose2Sim's ``error_threshold_triangulation`` for the camera-exclusion triangulator
+            (mean reprojection error of the views kept, image pixels).
+        exclusion_min_views: Pose2Sim's ``min_cameras_for_triangulation``.
     """
 
     view_weights: str = "usable"
     ransac_threshold_px: float = 20.0
     seed: int = 0
+    refine: bool = False
+    refine_loss: str = "huber"
+    refine_scale_px: float = 10.0
+    refine_iterations: int = 10
+    exclusion_threshold_px: float = 15.0
+    exclusion_min_views: int = 2

@@ -27,8 +27,11 @@ class FilterConfig:
 class InferConfig:
     """Settings of one inference run.
 
-    method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
-        ``heuristicfuse``, ``nofuse`` or ``ransac`` (NoFuse heatmaps, RANSAC triangulation).
+    method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse) or a method of
+        ``adafuse.engine.METHODS``: the paper's ``adafuse``, ``scorefuse``, ``heuristicfuse``, ``nofuse``, ``ransac``
+        (NoFuse heatmaps, RANSAC triangulation); the robust stage after fusion ``adafuse+ransac``,
+        ``scorefuse+ransac``, ``adafuse+exclusion``; ``dlt`` (confidence-weighted DLT of the detections),
+        ``pose2sim`` (Pose2Sim's camera exclusion), ``nofuse_weighted``.
     joints: which joints are reconstructed from 2D keypoints: ``input`` (every keypoint of the input's skeleton,
         named as it names them) or ``occlusion_person`` (mapped to the paper's 15 joints first).
     skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
@@ -48,6 +51,8 @@ class InferConfig:
     triangulation_weights: ``confidence`` (the fused heatmap peak, zero where not usable; weighted DLT as
         Pose2Sim) or ``usable`` (0/1, the official AdaFuse rule).
     ransac_threshold_px: inlier threshold of the RANSAC method, image pixels.
+    refine: refine the 3D joints in pixels after triangulation (``EngineConfig.refine``: Huber loss through the
+        lens distortion, over the views the triangulator used).
     world_up: up axis of the calibration's world (``z`` for Qualisys/Pose2Sim labs, ``y``); TRC files are written
         Y-up for OpenSim.
     overlays: number of frames drawn per camera (reprojected skeleton over the image or a blank canvas).
@@ -74,6 +79,7 @@ class InferConfig:
     fps: float | None = None
     triangulation_weights: str = "confidence"
     ransac_threshold_px: float = 20.0
+    refine: bool = False
     world_up: str = "z"
     overlays: int = 4
     overlay_video: bool = False
@@ -86,6 +92,7 @@ class InferConfig:
     filter: FilterConfig = field(default_factory=FilterConfig)
 
 
-METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
+METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac", "nofuse_weighted", "dlt", "pose2sim",
+           "scorefuse+ransac", "adafuse+ransac", "adafuse+exclusion")  # "auto" + adafuse.engine.METHODS
 PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
 JOINT_SETS = ("input", "occlusion_person")

@@ -40,7 +40,18 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-frames", type=int, help="evaluate the first N frames only")
     parser.add_argument("--quick", action="store_true", help=f"a smoke run: the first {QUICK_FRAMES} frames")
     parser.add_argument("--no-sweep", action="store_true", help="skip the camera-count sweep")
+    parser.add_argument("--methods", nargs="+", metavar="METHOD",
+                        help="methods to evaluate (default: the config's; see adafuse.engine.METHODS): " + _method_help())
+    parser.add_argument("--refine", action="store_true",
+                        help="refine every method's 3D joints by minimising their reprojection error in pixels "
+                             "(Huber loss, through the lens distortion) after its triangulation")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
+
+
+def _method_help() -> str:
+    from adafuse.engine import METHODS
+
+    return ", ".join(METHODS)
 
 
 def _parse_rig(text: str) -> tuple[str, str, str | None]:
@@ -66,6 +77,14 @@ def main(args: argparse.Namespace) -> int:
         cfg = replace(cfg, max_frames=QUICK_FRAMES if cfg.max_frames <= 0 else min(cfg.max_frames, QUICK_FRAMES))
     if args.max_frames:
         cfg = replace(cfg, max_frames=args.max_frames)
+    if args.methods:
+        from adafuse.engine import get_method
+
+        for m in args.methods:
+            get_method(m)  # unknown name: AdafuseError naming the choices
+        cfg = replace(cfg, methods=tuple(args.methods))
+    if args.refine:
+        cfg = replace(cfg, refine=True)
     cfg = replace(cfg, cache=replace(cfg.cache, max_frames=cfg.max_frames))
     if cfg.threads > 0:
         import torch

@@ -35,7 +35,12 @@ from adafuse.geometry.camera import Cameras
 
 def engine_config(cfg: EvalConfig) -> EngineConfig:
     """The engine settings of an evaluation (view-weight rule, RANSAC threshold and seed)."""
-    return EngineConfig(view_weights=cfg.view_weights, ransac_threshold_px=cfg.ransac_threshold_px, seed=cfg.seed)
+    return EngineConfig(view_weights=cfg.view_weights, ransac_threshold_px=cfg.ransac_threshold_px, seed=cfg.seed,
+                        refine=cfg.refine)
+
+
+def _uses_ransac(names: Sequence[str]) -> bool:
+    return any(METHODS[m].triangulator == "ransac" for m in names if m in METHODS)
 
 
 def _nan_to_none(x: float) -> float | None:
@@ -65,11 +70,11 @@ def evaluate_methods(
     Returns:
         method name -> accumulator of per-frame results.
     """
-    names = [m for m in (methods or cfg.methods) if not (m == "adafuse" and weight_net is None)]
-    unknown = [m for m in names if m not in METHODS]
+    unknown = [m for m in (methods or cfg.methods) if m not in METHODS]
     if unknown:
         raise AdafuseError(f"unknown method(s) {unknown}; choose from {list(METHODS)}")
-    if "ransac" in names and cfg.ransac_threshold_px <= 0:
+    names = [m for m in (methods or cfg.methods) if not (METHODS[m].fusion == "adafuse" and weight_net is None)]
+    if _uses_ransac(names) and cfg.ransac_threshold_px <= 0:
         cfg = replace(cfg, ransac_threshold_px=select_ransac_threshold(cache, fusion_config, cfg, progress)["threshold_px"])
     ecfg = engine_config(cfg)
     accs = {m: MethodAccumulator(cfg.pckh_t, cfg.pckh_head_fraction) for m in names}
@@ -282,7 +287,7 @@ def run_evaluation(
         "weight_examples", "settings"}.
     """
     main = nets.get("full")
-    ransac = select_ransac_threshold(cache, fusion_config, cfg, progress) if "ransac" in cfg.methods else None
+    ransac = select_ransac_threshold(cache, fusion_config, cfg, progress) if _uses_ransac(cfg.methods) else None
     if ransac is not None:
         cfg = replace(cfg, ransac_threshold_px=ransac["threshold_px"])
     accs = evaluate_methods(cache, fusion_config, main, cfg, progress=progress)

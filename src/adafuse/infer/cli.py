@@ -30,8 +30,13 @@ def register(parser: argparse.ArgumentParser) -> None:
     src.add_argument("--images", metavar="DIR", help="folder with one sub-folder of images per camera")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--config", help="TOML/YAML file with InferConfig keys (flags override it)")
-    parser.add_argument("--method", choices=METHODS, help="fusion method (default auto: adafuse if its weights are "
-                        "available, else scorefuse)")
+    parser.add_argument("--method", choices=METHODS, help="3D method (default auto: adafuse if its weights are "
+                        "available, else scorefuse). The paper's: adafuse, scorefuse, heuristicfuse, nofuse, ransac; "
+                        "a robust stage after fusion: adafuse+ransac, scorefuse+ransac, adafuse+exclusion; what "
+                        "other pipelines do: dlt (confidence-weighted DLT of the detections), pose2sim (Pose2Sim's "
+                        "camera exclusion), nofuse_weighted")
+    parser.add_argument("--refine", action="store_true", help="refine the 3D joints by minimising their reprojection "
+                        "error in pixels (Huber loss, through the lens distortion) after triangulation")
     parser.add_argument("--weights", help="AdaFuse weight-net checkpoint")
     parser.add_argument("--skeleton", help="skeleton of the keypoints: auto (default), BODY_25, BODY_25B, HALPE_26, "
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")

@@ -38,7 +38,7 @@ from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
 from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig
 from adafuse.data.joints import OCCLUSION_PERSON
-from adafuse.engine import Reconstruction, reconstruct
+from adafuse.engine import Reconstruction, get_method, reconstruct
 from adafuse.errors import AdafuseError
 from adafuse.fusion.weightnet import load_weight_net as _load_net
 from adafuse.fusion.weightnet import shipped_weight_net
@@ -130,12 +130,12 @@ def load_weight_net(path: str | Path | None, device: str = "cpu") -> tuple[Any, 
 
 
 def _resolve_method(cfg: InferConfig, say: Callable[[str], None]) -> tuple[str, Any]:
-    if cfg.method in ("auto", "adafuse"):
+    if cfg.method == "auto" or get_method(cfg.method).fusion == "adafuse":
         loaded = load_weight_net(cfg.weights, cfg.device)
         if loaded is not None:
-            return "adafuse", loaded
-        if cfg.method == "adafuse":
-            raise AdafuseError("method adafuse needs the fusion weight network, which is not available here "
+            return ("adafuse" if cfg.method == "auto" else cfg.method), loaded
+        if cfg.method != "auto":
+            raise AdafuseError(f"method {cfg.method} needs the fusion weight network, which is not available here "
                                "(give --weights CKPT, or use --method scorefuse)")
         say("no AdaFuse weight network available: using ScoreFuse (no training needed)")
         return "scorefuse", None
@@ -255,7 +255,7 @@ class Engine:
         self.method = method
         self.net = weight_net[0] if weight_net is not None else None
         self.fusion = _fusion_config(cfg, weight_net)
-        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed)
+        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed, refine=cfg.refine)
         self.device = torch.device(cfg.device)
 
     def __call__(self, cams: Cameras, heatmaps: torch.Tensor, affine: torch.Tensor, view_mask: torch.Tensor,
@@ -448,6 +448,8 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
     """Build inputs and config from ``adafuse infer`` arguments (a config file first, then flags)."""
     cfg = load_config(args.config, InferConfig) if getattr(args, "config", None) else InferConfig()
     changes: dict[str, Any] = {}
+    if getattr(args, "refine", False):
+        changes["refine"] = True
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
                 "joints"):

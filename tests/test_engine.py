@@ -1,0 +1,98 @@
+import math
+
+import pytest
+import torch
+
+from adafuse.config.engine import EngineConfig
+from adafuse.config.infer import METHODS as INFER_METHODS
+from adafuse.engine import METHODS, TRIANGULATORS, reconstruct, reconstruct_methods
+from adafuse.errors import AdafuseError
+from adafuse.geometry.camera import Cameras
+from adafuse.geometry.refine import refine_points
+from adafuse.geometry.triangulation import triangulate
+from adafuse.models.keypoints import keypoints_to_heatmaps
+from adafuse.models.crops import box_affine
+
+
+def _rig(V: int = 5) -> Cameras:
+    Ks, Rs, ts = [], [], []
+    for v in range(V):
+        a = 2 * math.pi * v / V
+        C = torch.tensor([3.5 * math.cos(a), 3.5 * math.sin(a), 1.3], dtype=torch.float64)
+        z = torch.tensor([0.0, 0.0, 0.9], dtype=torch.float64) - C
+        z = z / z.norm()
+        x = torch.linalg.cross(z, torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64))
+        x = x / x.norm()
+        R = torch.stack([x, torch.linalg.cross(z, x), z])
+        f = 800.0 + 250 * v  # mixed focal lengths
+        Ks.append(torch.tensor([[f, 0, 500.0], [0, f, 500.0], [0, 0, 1]], dtype=torch.float64))
+        Rs.append(R)
+        ts.append(-R @ C)
+    dist = torch.tensor([[-0.05, 0.01, 0.0, 0.0, 0.0]] * V, dtype=torch.float64)
+    return Cameras.create(torch.stack(Ks), torch.stack(Rs), torch.stack(ts), dist,
+                          torch.tensor([[1000.0, 1000.0]] * V, dtype=torch.float64))
+
+
+def _scene(B: int = 4, J: int = 12, seed: int = 0):
+    """Cameras, true joints (B, J, 3), detections (B, V, J, 2) with view 0 confidently wrong on joints 0-3, their
+    heatmaps and affines (as ``KeypointHeatmaps`` renders them)."""
+    g = torch.Generator().manual_seed(seed)
+    cams = _rig()
+    V = cams.shape[0]
+    X = torch.tensor([-0.3, -0.3, 0.2], dtype=torch.float64) + torch.rand(B, J, 3, generator=g, dtype=torch.float64) * \
+        torch.tensor([0.6, 0.6, 1.4], dtype=torch.float64)
+    det = cams.project(X.unsqueeze(1).expand(B, V, J, 3)) + 0.5 * torch.randn(B, V, J, 2, generator=g,
+                                                                               dtype=torch.float64)
+    det[:, 0, :4] += torch.tensor([60.0, -45.0], dtype=torch.float64)
+    conf = torch.full((B, V, J), 0.9, dtype=torch.float64)
+    lo, hi = det.amin(-2), det.amax(-2)
+    boxes = torch.cat([lo - 20, hi + 20], -1)
+    A = box_affine(boxes, (64, 64), 1.25)
+    hm = keypoints_to_heatmaps(det.float(), conf.float(), A.float(), (64, 64), 2.0)
+    return cams, X, det, hm, A.float()
+
+
+def test_method_registry_and_infer_choices_agree():
+    assert set(INFER_METHODS) == {"auto", *METHODS}
+    for name, m in METHODS.items():
+        assert m.triangulator in TRIANGULATORS, name
+    assert METHODS["adafuse+ransac"].fusion == "adafuse" and METHODS["adafuse+ransac"].triangulator == "ransac"
+    assert METHODS["pose2sim"].triangulator == "exclusion" and METHODS["dlt"].view_weights == "confidence"
+
+
+def test_robust_stage_after_fusion_leaves_a_confident_wrong_view_out():
+    cams, X, det, hm, A = _scene()
+    cfg = EngineConfig(ransac_threshold_px=15.0)
+    out = reconstruct_methods(["scorefuse", "scorefuse+ransac", "pose2sim", "dlt"], hm, A, cams, config=cfg,
+                              detections=det)
+    err = {k: float((r.points - X).norm(dim=-1)[:, :4].mean()) for k, r in out.items()}
+    # ScoreFuse pulls the wrong view's joints toward the others' epipolar lines (~16 px off, not 75) but the DLT
+    # still trusts them; the consensus stage after it leaves some out and weighs the rest against the others
+    assert out["scorefuse"].used[:, 0, :4].all() and not out["scorefuse+ransac"].used[:, 0, :4].all()
+    assert not out["pose2sim"].used[:, 0, :4].any()
+    assert out["dlt"].used[:, 0, :4].all()  # the plain DLT keeps it
+    assert err["scorefuse+ransac"] < 0.5 * err["scorefuse"] and err["pose2sim"] < 0.5 * err["dlt"]
+    # dlt triangulates the detections themselves with the confidence weights
+    ref = triangulate(cams, det, out["dlt"].view_weights)
+    torch.testing.assert_close(out["dlt"].points, ref.points.to(torch.float64), atol=1e-9, rtol=0)
+
+
+def test_refine_option_refines_in_pixels_over_the_views_used():
+    cams, X, det, hm, A = _scene(seed=1)
+    base = reconstruct("ransac", hm, A, cams, config=EngineConfig(ransac_threshold_px=15.0))
+    ref_cfg = EngineConfig(ransac_threshold_px=15.0, refine=True, refine_loss="squared")
+    refined = reconstruct("ransac", hm, A, cams, config=ref_cfg)
+    w = base.view_weights * base.used.to(torch.float64)
+    expect = refine_points(cams, base.joints_2d, w, base.points, loss="squared", iterations=ref_cfg.refine_iterations)
+    torch.testing.assert_close(refined.points, expect.points, atol=1e-9, rtol=0)
+    assert torch.equal(refined.used, base.used)
+
+
+def test_bad_engine_settings_are_refused():
+    cams, X, det, hm, A = _scene(B=1, J=3)
+    with pytest.raises(AdafuseError, match="refine_loss"):
+        reconstruct("nofuse", hm, A, cams, config=EngineConfig(refine=True, refine_loss="l1"))
+    with pytest.raises(AdafuseError, match="exclusion_threshold_px"):
+        reconstruct("pose2sim", hm, A, cams, config=EngineConfig(exclusion_threshold_px=0.0))
+    with pytest.raises(AdafuseError, match="weight network"):
+        reconstruct("adafuse+ransac", hm, A, cams)

@@ -92,3 +92,67 @@ def test_batched_and_bad_inputs():
     big = random_rig(33, V=14)
     with pytest.raises(ShapeError, match="subsets"):
         triangulate_exclusion(big, torch.zeros(14, 2, 2, dtype=torch.float64))
+
+
+# ---- left/right swaps -----------------------------------------------------------------------------------------------
+from adafuse.geometry.robust import undo_swaps  # noqa: E402
+
+
+def _pairs_scene(seed: int, V: int, B: int = 8):
+    """Joints (B, 6, 3): three left/right pairs 0.3 m apart; clean detections (B, V, 6, 2)."""
+    cams = random_rig(seed, V=V)
+    g = torch.Generator().manual_seed(seed)
+    centre = random_points(seed, B * 3).view(B, 3, 1, 3)
+    side = torch.tensor([[0.15, 0.0, 0.0], [-0.15, 0.0, 0.0]], dtype=torch.float64)
+    rot = torch.rand(B, 3, 1, 1, generator=g, dtype=torch.float64) * 2 * torch.pi
+    off = torch.cat([side[..., :1] * torch.cos(rot), side[..., :1] * torch.sin(rot), side[..., 2:].expand(B, 3, 2, 1)], -1)
+    X = (centre + off).view(B, 6, 3)
+    x = noisy(cams.project(X.unsqueeze(1).expand(B, V, 6, 3)), 1.0, seed)
+    return cams, X, x
+
+
+PAIRS = torch.tensor([[0, 1], [2, 3], [4, 5]])
+
+
+def _swap(x, b, v, pair):
+    i, j = PAIRS[pair].tolist()
+    x[b, v, [i, j]] = x[b, v, [j, i]].clone()
+
+
+@settings(max_examples=10, deadline=None)
+@given(seed=st.integers(0, 10_000), V=st.integers(4, 7), data=st.data())
+def test_undo_swaps_finds_the_swapped_views(seed, V, data):
+    cams, X, x = _pairs_scene(seed, V)
+    truth = torch.zeros(x.shape[:-1], dtype=torch.bool)
+    wrong = x.clone()
+    for b in range(x.shape[0]):
+        pair = data.draw(st.integers(0, 2))
+        for v in data.draw(st.lists(st.integers(0, V - 1), max_size=2 if V >= 6 else 1, unique=True)):
+            _swap(wrong, b, v, pair)
+            truth[b, v, PAIRS[pair]] = True
+    # a swap matters only where the two joints project apart: near-coincident pairs may be left as they are
+    proj = cams.project(X.unsqueeze(1).expand(*x.shape[:-1], 3))
+    apart = (proj[..., PAIRS[:, 0], :] - proj[..., PAIRS[:, 1], :]).norm(dim=-1) > 40  # (B, V, 3)
+    apart = apart.repeat_interleave(2, -1)
+    fixed, _, swapped = undo_swaps(cams, wrong, None, PAIRS)
+    assert torch.equal(swapped & apart, truth & apart)
+    assert not (swapped & ~truth).any()  # never swaps a right pair
+    torch.testing.assert_close(fixed[apart | ~truth], x[apart | ~truth])
+
+
+def test_undo_swaps_clean_views_and_weights_follow():
+    cams, X, x = _pairs_scene(3, 5)
+    w = torch.rand(x.shape[:-1], generator=torch.Generator().manual_seed(1), dtype=x.dtype) + 0.5
+    same, w_same, swapped = undo_swaps(cams, x, w, PAIRS)
+    assert not swapped.any() and torch.equal(same, x) and torch.equal(w_same, w)
+    wrong, ww = x.clone(), w.clone()
+    _swap(wrong, 0, 2, 1)
+    ww[0, 2, [2, 3]] = ww[0, 2, [3, 2]].clone()
+    fixed, wf, swapped = undo_swaps(cams, wrong, ww, PAIRS)
+    assert swapped[0, 2, [2, 3]].all() and swapped.sum() == 2
+    torch.testing.assert_close(fixed, x)
+    torch.testing.assert_close(wf, w)
+    with pytest.raises(ShapeError, match="pairs"):
+        undo_swaps(cams, x, None, torch.tensor([0, 1]))
+    with pytest.raises(ShapeError, match="pairs index joints"):
+        undo_swaps(cams, x, None, torch.tensor([[0, 9]]))

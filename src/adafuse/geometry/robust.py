@@ -1,4 +1,4 @@
-"""Consensus triangulation besides RANSAC: Pose2Sim's camera-exclusion rule, batched.
+"""Consensus before and besides RANSAC, batched: Pose2Sim's camera-exclusion rule, left/right swaps undone.
 
 Pose2Sim (``triangulation_from_best_cameras``) triangulates every joint with its confidence-weighted DLT from all
 cameras; while the mean reprojection error of the cameras used is above a threshold, it tries every way of leaving
@@ -35,7 +35,7 @@ from adafuse.geometry.triangulation import (
     _solve,
 )
 
-__all__ = ["triangulate_exclusion"]
+__all__ = ["triangulate_exclusion", "undo_swaps"]
 
 _BLOCK = 1 << 17  # subset x view x point elements per chunk
 
@@ -130,3 +130,89 @@ def triangulate_exclusion(
     X, ok = _solve(M, c, s, "linear")
     n_ok = chosen.sum(-2) >= min_views
     return _finish(cams64, points, X, ok & n_ok, chosen, points.dtype)
+
+
+# ---- left/right swaps -----------------------------------------------------------------------------------------------
+def undo_swaps(
+    cams: Cameras,
+    points: Tensor,
+    weights: Tensor | None,
+    pairs: Tensor,
+    ratio: float = 0.5,
+    min_px: float = 10.0,
+    passes: int = 2,
+) -> tuple[Tensor, Tensor | None, Tensor]:
+    """Undo left/right swaps per view: keep, for every paired joint of every view, the labelling the others agree on.
+
+    For a pair (a, b) (left and right knee, ...) and a view v, both joints are triangulated from the *other* views
+    (the weighted DLT without v: its normal matrices minus v's) and projected into v. With ``e_keep`` the summed
+    pixel distance of v's a and b detections to those projections and ``e_swap`` the same with a and b exchanged,
+    v's pair is swapped when ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. Each pass swaps at most one view
+    per pair and point (the one that gains most), so a second swapped view does not hide the first; a pair needs
+    both joints in v and in at least two other views.
+
+    Args:
+        cams: cameras (*, V).
+        points: (*, V, J, 2) 2D joints in image pixels with distortion, NaN = missing.
+        weights: (*, V, J) DLT weights (0 = ignored; swapped with their joints) or None.
+        pairs: (P, 2) int64 joint indices (``adafuse.data.joints.left_right_pairs``).
+        ratio: the swapped labelling must explain the other views this much better.
+        min_px: the kept labelling must be off by more than this (left and right seen nearly on top of each other
+            are never swapped: it would not matter).
+        passes: at most this many swaps per pair and point.
+
+    Returns:
+        points (*, V, J, 2) and weights (*, V, J) with the swaps undone, and ``swapped`` (*, V, J) bool (True on
+        both joints of a swapped pair).
+    """
+    if not isinstance(pairs, Tensor) or pairs.dim() != 2 or pairs.shape[-1] != 2:
+        raise ShapeError(f"pairs must be a (P, 2) tensor of joint indices, got {getattr(pairs, 'shape', pairs)}")
+    if not (0 < ratio <= 1) or min_px < 0 or passes < 0:
+        raise ShapeError(f"need 0 < ratio <= 1, min_px >= 0 and passes >= 0, got {ratio}, {min_px}, {passes}")
+    cams, points, weights = _check(cams, points, weights)
+    lead, V, J = points.shape[:-3], points.shape[-3], points.shape[-2]
+    swapped = torch.zeros(points.shape[:-1], dtype=torch.bool, device=points.device)
+    if points.numel() == 0 or pairs.numel() == 0 or V < 3:
+        return points, weights, swapped
+    pairs = pairs.to(device=points.device, dtype=torch.long)
+    if int(pairs.min()) < 0 or int(pairs.max()) >= J:
+        raise ShapeError(f"pairs index joints 0..{J - 1}, got {pairs.min().item()}..{pairs.max().item()}")
+    a, b = pairs[:, 0], pairs[:, 1]
+    P = a.numel()
+    views = torch.arange(V, device=points.device)
+    for _ in range(passes):
+        cams64, _, (xu, xv), w, usable, _ = _prepare(cams, points, weights, checked=True)
+        Pm, c, s = _normalised_projections(cams64)
+        Q = _quadrics(Pm)
+        Mv = Q @ (_coefficients(xu, xv) * (w * w).unsqueeze(-2))  # (*, V, 16, J)
+        M_out = Mv.sum(-3, keepdim=True) - Mv  # (*, V, 16, J): every view's leave-one-out normal matrices
+        X, ok = _solve(M_out, c.unsqueeze(-2), s.unsqueeze(-1), "linear")  # (*, V, J, 3) without view v
+        n_other = usable.sum(-2, keepdim=True) - usable.to(torch.int64)  # (*, V, J)
+        ok = ok & (n_other >= 2)
+        # project the leave-one-out joints into their own left-out view
+        pu, pv, _ = _project_planar(cams64, X, hypotheses=True)  # (*, V(X from), V(into), J)
+        idx = views.view(V, 1, 1).expand(*lead, V, 1, J)
+        pu = torch.gather(pu, -2, idx).squeeze(-2)  # (*, V, J): view v's projection of its leave-one-out joint
+        pv = torch.gather(pv, -2, idx).squeeze(-2)
+        obs = points.to(torch.float64)
+        ou, ov = obs[..., 0], obs[..., 1]
+        d = lambda i, k: torch.hypot(pu[..., i] - ou[..., k], pv[..., i] - ov[..., k])  # noqa: E731
+        e_keep = d(a, a) + d(b, b)  # (*, V, P)
+        e_swap = d(a, b) + d(b, a)
+        valid = usable[..., a] & usable[..., b] & ok[..., a] & ok[..., b]
+        fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px)
+        gain = torch.where(fire, e_keep - e_swap, torch.full_like(e_keep, -1.0))
+        best = gain.argmax(-2, keepdim=True)  # (*, 1, P): one view per pair and pass
+        one = (views.view(V, 1) == best) & fire  # (*, V, P)
+        if not bool(one.any()):
+            break
+        flip = torch.zeros_like(swapped)
+        flip[..., a] |= one
+        flip[..., b] |= one
+        mate = torch.arange(J, device=points.device)
+        mate[a], mate[b] = b, a
+        points = torch.where(flip.unsqueeze(-1), points[..., mate, :], points)
+        if weights is not None:
+            weights = torch.where(flip, weights[..., mate], weights)
+        swapped = swapped ^ flip
+    return points, weights, swapped

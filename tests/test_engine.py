@@ -96,3 +96,24 @@ def test_bad_engine_settings_are_refused():
         reconstruct("pose2sim", hm, A, cams, config=EngineConfig(exclusion_threshold_px=0.0))
     with pytest.raises(AdafuseError, match="weight network"):
         reconstruct("adafuse+ransac", hm, A, cams)
+
+
+def test_swaps_undone_before_fusion_and_reported():
+    cams, X, det, hm, A = _scene(seed=2, J=6)
+    names = ("lknee", "rknee", "left_hip", "right_hip", "LWrist", "RWrist")
+    # joints 0/1 are 0.3 m apart in x: make them so, then swap view 2's pair in every frame
+    X[:, 1] = X[:, 0] + torch.tensor([0.3, 0.1, 0.0], dtype=X.dtype)
+    det = cams.project(X.unsqueeze(1).expand(*det.shape[:-1], 3))
+    wrong = det.clone()
+    wrong[:, 2, [0, 1]] = det[:, 2, [1, 0]]
+    conf = torch.full(det.shape[:-1], 0.9)
+    hm = keypoints_to_heatmaps(wrong.float(), conf, A, (64, 64), 2.0)
+    plain = reconstruct("scorefuse", hm, A, cams, detections=wrong)
+    cfg = EngineConfig(swaps=True)
+    fixed = reconstruct("scorefuse", hm, A, cams, config=cfg, detections=wrong, joint_names=names)
+    assert plain.swapped is None and fixed.swapped[:, 2, :2].all() and fixed.swapped.sum() == 2 * len(X)
+    e_plain = (plain.points[:, :2] - X[:, :2]).norm(dim=-1).mean()
+    e_fixed = (fixed.points[:, :2] - X[:, :2]).norm(dim=-1).mean()
+    assert e_fixed < 0.5 * e_plain
+    with pytest.raises(AdafuseError, match="swaps need the names"):
+        reconstruct("scorefuse", hm, A, cams, config=cfg)

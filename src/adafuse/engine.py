@@ -38,11 +38,12 @@ from torch import Tensor
 
 from adafuse.config.engine import REFINE_LOSSES, VIEW_WEIGHTS, EngineConfig
 from adafuse.config.fusion import FusionConfig
+from adafuse.data.joints import left_right_pairs
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.fusion import FusionOutput, fuse_methods, to_image
 from adafuse.geometry.camera import Cameras
 from adafuse.geometry.refine import refine_points
-from adafuse.geometry.robust import triangulate_exclusion
+from adafuse.geometry.robust import triangulate_exclusion, undo_swaps
 from adafuse.geometry.triangulation import Triangulation, triangulate, triangulate_ransac
 
 __all__ = ["Method", "METHODS", "Reconstruction", "reconstruct", "reconstruct_methods", "method_names", "label"]
@@ -141,6 +142,8 @@ class Reconstruction:
         reprojection_error: (B, V, J) pixels between the projected 3D joint and the fused 2D joints.
         reprojection_error_input: (B, V, J) pixels to the input detections (when given), else None.
         fused: the ``FusionOutput`` behind the 2D joints.
+        swapped: (B, V, J) bool, joints whose left/right labels were exchanged before fusion (``EngineConfig.swaps``),
+            else None.
     """
 
     points: Tensor
@@ -156,6 +159,7 @@ class Reconstruction:
     reprojection_error: Tensor
     reprojection_error_input: Tensor | None
     fused: FusionOutput
+    swapped: Tensor | None = None
 
 
 def _check(heatmaps: Tensor, affine: Tensor, cams: Cameras, view_mask: Tensor | None,
@@ -203,12 +207,15 @@ def reconstruct_methods(
     view_mask: Tensor | None = None,
     detections: Tensor | None = None,
     fused: dict[str, FusionOutput] | None = None,
+    joint_names: Sequence[str] | None = None,
 ) -> dict[str, Reconstruction]:
     """Several methods on the same heatmaps, sharing the epipolar line-max (see ``reconstruct``).
 
     Args:
         methods: names from ``METHODS``.
-        fused: fusion name -> ``FusionOutput`` already computed for these heatmaps (the rest is computed).
+        fused: fusion name -> ``FusionOutput`` already computed for these heatmaps (the rest is computed; all of
+            them again when ``config.swaps`` exchanged channels).
+        joint_names: (J,) names of the joints (needed by ``config.swaps``).
 
     Returns:
         method name -> ``Reconstruction``.
@@ -219,11 +226,48 @@ def reconstruct_methods(
     check_config(config)
     cams_b = _check(heatmaps, affine, cams, view_mask, detections)
     fused = dict(fused or {})
+    cams64 = cams_b.to(dtype=torch.float64, device=heatmaps.device)
+    swapped = None
+    if config.swaps:
+        heatmaps, detections, swapped, fused = _undo_swaps(heatmaps, affine, cams64, fusion_config, view_mask,
+                                                            detections, fused, joint_names, config)
     todo = sorted({s.fusion for s in specs} - set(fused))
     if todo:
         fused.update(fuse_all(todo, heatmaps, affine, cams_b, fusion_config, weight_net))
-    cams64 = cams_b.to(dtype=torch.float64, device=heatmaps.device)
-    return {s.name: _triangulate(s, fused[s.fusion], affine, cams64, config, view_mask, detections) for s in specs}
+    return {s.name: _triangulate(s, fused[s.fusion], affine, cams64, config, view_mask, detections, swapped)
+            for s in specs}
+
+
+def _undo_swaps(heatmaps, affine, cams64, fusion_config, view_mask, detections, fused, joint_names, config):
+    """Left/right swaps undone per view before fusion; returns heatmaps, detections, swapped (B, V, J), fused."""
+    if joint_names is None or len(joint_names) != heatmaps.shape[2]:
+        raise AdafuseError(f"swaps need the names of the {heatmaps.shape[2]} joints (to pair left and right), got "
+                           f"{None if joint_names is None else len(joint_names)}")
+    pairs = left_right_pairs(joint_names)
+    B, V, J = heatmaps.shape[:3]
+    if not pairs:
+        return heatmaps, detections, torch.zeros(B, V, J, dtype=torch.bool, device=heatmaps.device), fused
+    nof = fused.get("nofuse")
+    if nof is None:
+        nof = fuse_all(["nofuse"], heatmaps, affine, cams64, fusion_config)["nofuse"]
+    if detections is not None:
+        pts = detections.to(torch.float64)
+    else:
+        pts = to_image(nof.joints.detach(), affine.to(nof.joints.dtype)).to(torch.float64)
+    usable = nof.usable.bool() & torch.isfinite(pts).all(-1)
+    if view_mask is not None:
+        usable = usable & view_mask.to(usable.device).bool().unsqueeze(-1)
+    pt = torch.tensor(pairs, dtype=torch.long, device=heatmaps.device)
+    with torch.no_grad():
+        _, _, swapped = undo_swaps(cams64, pts, usable.to(torch.float64), pt, config.swap_ratio, config.swap_min_px)
+    if not bool(swapped.any()):
+        return heatmaps, detections, swapped, fused
+    mate = torch.arange(J, device=heatmaps.device)
+    mate[pt[:, 0]], mate[pt[:, 1]] = pt[:, 1], pt[:, 0]
+    heatmaps = torch.where(swapped[..., None, None], heatmaps[:, :, mate], heatmaps)
+    if detections is not None:
+        detections = torch.where(swapped.unsqueeze(-1), detections[:, :, mate], detections)
+    return heatmaps, detections, swapped, {}  # every fusion again, on the corrected heatmaps
 
 
 def reconstruct(
@@ -237,6 +281,7 @@ def reconstruct(
     view_mask: Tensor | None = None,
     detections: Tensor | None = None,
     fused: FusionOutput | None = None,
+    joint_names: Sequence[str] | None = None,
 ) -> Reconstruction:
     """Fuse the heatmaps of a batch of frames and triangulate their joints.
 
@@ -255,13 +300,14 @@ def reconstruct(
         detections: (B, V, J, 2) input 2D detections in image pixels (NaN = none), for the reprojection error
             against them.
         fused: this batch's ``FusionOutput`` of the method's fusion, if already computed.
+        joint_names: (J,) joint names, for ``config.swaps`` (left/right pairs by name).
 
     Returns:
         ``Reconstruction``.
     """
     spec = get_method(method)
     return reconstruct_methods([method], heatmaps, affine, cams, fusion_config, weight_net, config, view_mask,
-                               detections, None if fused is None else {spec.fusion: fused})[method]
+                               detections, None if fused is None else {spec.fusion: fused}, joint_names)[method]
 
 
 def check_config(config: EngineConfig) -> None:
@@ -273,6 +319,9 @@ def check_config(config: EngineConfig) -> None:
     for key in ("refine_scale_px", "exclusion_threshold_px"):  # (RANSAC checks its own threshold)
         if not getattr(config, key) > 0:
             raise AdafuseError(f"{key} must be > 0, got {getattr(config, key)!r}")
+    if not (0 < config.swap_ratio <= 1) or config.swap_min_px < 0:
+        raise AdafuseError(f"swap_ratio must be in (0, 1] and swap_min_px >= 0, got {config.swap_ratio} and "
+                           f"{config.swap_min_px}")
     if config.refine_iterations < 0 or config.exclusion_min_views < 2:
         raise AdafuseError(f"refine_iterations must be >= 0 and exclusion_min_views >= 2, got "
                            f"{config.refine_iterations} and {config.exclusion_min_views}")
@@ -294,7 +343,8 @@ def _refine(cams64: Cameras, j2d: Tensor, wts: Tensor, tri: Triangulation, cfg: 
 
 
 def _triangulate(spec: Method, out: FusionOutput, affine: Tensor, cams64: Cameras, cfg: EngineConfig,
-                 view_mask: Tensor | None, detections: Tensor | None) -> Reconstruction:
+                 view_mask: Tensor | None, detections: Tensor | None, swapped: Tensor | None = None
+                 ) -> Reconstruction:
     with torch.no_grad():
         j2d = to_image(out.joints.detach(), affine.to(out.joints.dtype)).to(torch.float64)
         if spec.detections and detections is not None:
@@ -315,5 +365,5 @@ def _triangulate(spec: Method, out: FusionOutput, affine: Tensor, cams64: Camera
     weights = None if out.weights is None else out.weights.detach()
     return Reconstruction(
         tri.points.to(torch.float64), tri.valid.bool(), tri.n_views, used, j2d, out.confidence.detach(), weights,
-        usable, wts, rule, tri.reprojection_error.to(torch.float64), err_in, out,
+        usable, wts, rule, tri.reprojection_error.to(torch.float64), err_in, out, swapped,
     )

@@ -40,10 +40,11 @@ def test_infer_cli_new_methods_and_refine(tmp_path, capsys):
     for method in ("pose2sim", "dlt", "scorefuse+ransac"):
         out = tmp_path / method
         rc = main(["infer", "--calib", str(rig.calib), "--keypoints", str(rig.pose_dir), "--out", str(out),
-                   "--method", method, "--refine", "--fps", "60", "--overlays", "0", "--no-plot", "--json"])
+                   "--method", method, "--refine", "--swaps", "--fps", "60", "--overlays", "0", "--no-plot", "--json"])
         assert rc == 0
         summary = json.loads(capsys.readouterr().out)
         assert summary["method"] == method and summary["config"]["refine"] is True
+        assert summary["left_right_swaps"]["joints_tested"] > 0
         assert (out / "joints3d.trc").is_file()
 
 
@@ -51,4 +52,4 @@ def test_infer_help_lists_the_new_methods(capsys):
     with pytest.raises(SystemExit):
         main(["infer", "--help"])
     text = capsys.readouterr().out
-    assert "--refine" in text and "adafuse+ransac" in text and "pose2sim" in text
+    assert "--refine" in text and "--swaps" in text and "adafuse+ransac" in text and "pose2sim" in text

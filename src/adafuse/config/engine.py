@@ -27,6 +27,11 @@ class EngineConfig:
         exclusion_threshold_px: Pose2Sim's ``error_threshold_triangulation`` for the camera-exclusion triangulator
             (mean reprojection error of the views kept, image pixels).
         exclusion_min_views: Pose2Sim's ``min_cameras_for_triangulation``.
+        swaps: before fusion, undo left/right swaps per view (``adafuse.geometry.robust.undo_swaps`` on the input
+            detections, or NoFuse's 2D joints): the heatmap channels of a view's swapped pair are exchanged. Needs
+            the joint names (pairs by name: left_*/right_*, l*/r*, L*/R*).
+        swap_ratio: a view's pair is swapped when the exchanged labels fit the other views this much better.
+        swap_min_px: ... and the kept labels are off by more than this many pixels.
     """
 
     view_weights: str = "usable"
@@ -38,3 +43,6 @@ class EngineConfig:
     refine_iterations: int = 10
     exclusion_threshold_px: float = 15.0
     exclusion_min_views: int = 2
+    swaps: bool = False
+    swap_ratio: float = 0.5
+    swap_min_px: float = 10.0

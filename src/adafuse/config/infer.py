@@ -53,6 +53,8 @@ class InferConfig:
     ransac_threshold_px: inlier threshold of the RANSAC method, image pixels.
     refine: refine the 3D joints in pixels after triangulation (``EngineConfig.refine``: Huber loss through the
         lens distortion, over the views the triangulator used).
+    swaps: before fusion, undo left/right swaps per camera (``EngineConfig.swaps``: a camera's left/right pair is
+        exchanged when the exchanged labels fit the other cameras much better); the summary says how often.
     world_up: up axis of the calibration's world (``z`` for Qualisys/Pose2Sim labs, ``y``); TRC files are written
         Y-up for OpenSim.
     overlays: number of frames drawn per camera (reprojected skeleton over the image or a blank canvas).
@@ -80,6 +82,7 @@ class InferConfig:
     triangulation_weights: str = "confidence"
     ransac_threshold_px: float = 20.0
     refine: bool = False
+    swaps: bool = False
     world_up: str = "z"
     overlays: int = 4
     overlay_video: bool = False

@@ -87,6 +87,7 @@ class EvalConfig:
     methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse",
                                 "pose2sim", "scorefuse+ransac", "adafuse+ransac", "adafuse+exclusion")
     refine: bool = False  # adafuse.engine: refine every method's joints in pixels (EngineConfig.refine)
+    swaps: bool = False  # adafuse.engine: undo left/right swaps per view before fusion (EngineConfig.swaps)
     batch_size: int = 8
     max_frames: int = 0  # 0 = all
     ransac_threshold_px: float = 0.0  # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)

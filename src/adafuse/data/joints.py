@@ -64,3 +64,32 @@ def left_right_pairs(names: tuple[str, ...] | list[str]) -> tuple[tuple[int, int
     """(left-or-first, mate) index pairs of the joints that have a mirror joint (``flip_permutation``), each once."""
     mate = flip_permutation(names)
     return tuple((i, m) for i, m in enumerate(mate) if i < m)
+
+
+# Bones by joint name, for any skeleton of ``adafuse.io.keypoints.SKELETONS`` (OpenPose / Pose2Sim / BlazePose
+# names) and OCCLUSION_PERSON; ``skeleton_bones`` keeps those whose two joints a skeleton has.
+_BONE_NAMES: tuple[tuple[str, str], ...] = tuple(
+    (OCCLUSION_PERSON[a], OCCLUSION_PERSON[b]) for a, b in OCCLUSION_PERSON_BONES
+) + tuple((s + a, s + b) for s in "LR" for a, b in (
+    ("Shoulder", "Elbow"), ("Elbow", "Wrist"), ("Hip", "Knee"), ("Knee", "Ankle"), ("Ankle", "Heel"),
+    ("Ankle", "BigToe"), ("BigToe", "SmallToe"), ("Shoulder", "Hip"), ("Eye", "Ear"),
+)) + (
+    ("Neck", "LShoulder"), ("Neck", "RShoulder"), ("MidHip", "LHip"), ("MidHip", "RHip"), ("Neck", "MidHip"),
+    ("Hip", "LHip"), ("Hip", "RHip"), ("Neck", "Hip"), ("Neck", "Nose"), ("Neck", "Head"), ("Nose", "LEye"),
+    ("Nose", "REye"), ("nose", "left_eye"), ("nose", "right_eye"), ("left_eye", "left_ear"),
+    ("right_eye", "right_ear"), ("LAnkle", "left_heel"), ("RAnkle", "right_heel"), ("left_heel", "left_foot_index"),
+    ("right_heel", "right_foot_index"), ("LWrist", "left_index"), ("RWrist", "right_index"),
+)
+
+
+def skeleton_bones(names: tuple[str, ...] | list[str]) -> tuple[tuple[int, int], ...]:
+    """Bones (index pairs) of a skeleton given its joint names: the known bones whose two joints it has.
+
+    Args:
+        names: (J,) joint names (OCCLUSION_PERSON, or OpenPose / Pose2Sim / BlazePose keypoint names).
+
+    Returns:
+        (a, b) index pairs into ``names``; for OCCLUSION_PERSON exactly ``OCCLUSION_PERSON_BONES``.
+    """
+    index = {n: i for i, n in enumerate(names)}
+    return tuple((index[a], index[b]) for a, b in _BONE_NAMES if a in index and b in index)

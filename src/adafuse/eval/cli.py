@@ -45,6 +45,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--refine", action="store_true",
                         help="refine every method's 3D joints by minimising their reprojection error in pixels "
                              "(Huber loss, through the lens distortion) after its triangulation")
+    parser.add_argument("--swaps", action="store_true",
+                        help="undo left/right swaps per view before fusion (by NoFuse's 2D joints against the others)")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -85,6 +87,8 @@ def main(args: argparse.Namespace) -> int:
         cfg = replace(cfg, methods=tuple(args.methods))
     if args.refine:
         cfg = replace(cfg, refine=True)
+    if args.swaps:
+        cfg = replace(cfg, swaps=True)
     cfg = replace(cfg, cache=replace(cfg.cache, max_frames=cfg.max_frames))
     if cfg.threads > 0:
         import torch

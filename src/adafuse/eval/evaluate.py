@@ -36,7 +36,7 @@ from adafuse.geometry.camera import Cameras
 def engine_config(cfg: EvalConfig) -> EngineConfig:
     """The engine settings of an evaluation (view-weight rule, RANSAC threshold and seed)."""
     return EngineConfig(view_weights=cfg.view_weights, ransac_threshold_px=cfg.ransac_threshold_px, seed=cfg.seed,
-                        refine=cfg.refine)
+                        refine=cfg.refine, swaps=cfg.swaps)
 
 
 def _uses_ransac(names: Sequence[str]) -> bool:
@@ -85,7 +85,7 @@ def evaluate_methods(
             batch = batch.views(views)
         # every method of this batch in one engine call (the epipolar line-max is shared)
         outs = reconstruct_methods(names, batch.heatmaps, batch.affine, batch.cameras, fusion_config, weight_net,
-                                   ecfg)
+                                   ecfg, joint_names=OCCLUSION_PERSON)
         for m in names:
             accs[m].add(batch, outs[m])
         bar.update(int(batch.index.numel()))

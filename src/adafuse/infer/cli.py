@@ -37,6 +37,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         "camera exclusion), nofuse_weighted")
     parser.add_argument("--refine", action="store_true", help="refine the 3D joints by minimising their reprojection "
                         "error in pixels (Huber loss, through the lens distortion) after triangulation")
+    parser.add_argument("--swaps", action="store_true", help="undo left/right swaps per camera before fusion (a "
+                        "camera's left/right pair is exchanged when that fits the other cameras much better); the "
+                        "summary reports how often")
     parser.add_argument("--weights", help="AdaFuse weight-net checkpoint")
     parser.add_argument("--skeleton", help="skeleton of the keypoints: auto (default), BODY_25, BODY_25B, HALPE_26, "
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")

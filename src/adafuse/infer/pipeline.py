@@ -255,14 +255,23 @@ class Engine:
         self.method = method
         self.net = weight_net[0] if weight_net is not None else None
         self.fusion = _fusion_config(cfg, weight_net)
-        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed, refine=cfg.refine)
+        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed, refine=cfg.refine,
+                                   swaps=cfg.swaps)
         self.device = torch.device(cfg.device)
+        self.joint_names: tuple[str, ...] | None = None
+        self.swapped = 0  # joints whose left/right labels were exchanged (EngineConfig.swaps)
+        self.swap_tested = 0  # detected joints of views the swap test saw
 
     def __call__(self, cams: Cameras, heatmaps: torch.Tensor, affine: torch.Tensor, view_mask: torch.Tensor,
                  detections: torch.Tensor | None = None) -> Reconstruction:
         d = self.device
-        return reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
-                           self.config, view_mask.to(d), None if detections is None else detections.to(d))
+        rec = reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
+                          self.config, view_mask.to(d), None if detections is None else detections.to(d),
+                          joint_names=self.joint_names)
+        if rec.swapped is not None:
+            self.swapped += int(rec.swapped.sum())
+            self.swap_tested += int(rec.usable.sum())
+        return rec
 
 
 def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, bar: Any) -> None:
@@ -394,6 +403,7 @@ def run_inference(
     run = open_sources(inputs, cfg, say)
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
+    engine.joint_names = tuple(run.joint_names)
     out_dir.mkdir(parents=True, exist_ok=True)
     T, V, J = len(run.frames), len(run.names), len(run.joint_names)
     res = Results(T, V, J, run.seq is not None)
@@ -412,6 +422,10 @@ def run_inference(
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
     result = finish(run, res, cfg, method, messages, say)
+    if cfg.swaps:
+        result.summary["left_right_swaps"] = {"joints_swapped": engine.swapped, "joints_tested": engine.swap_tested,
+                                              "fraction": engine.swapped / max(1, engine.swap_tested)}
+        say(f"left/right swaps undone on {engine.swapped} of {engine.swap_tested} detected joints")
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
@@ -448,8 +462,9 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
     """Build inputs and config from ``adafuse infer`` arguments (a config file first, then flags)."""
     cfg = load_config(args.config, InferConfig) if getattr(args, "config", None) else InferConfig()
     changes: dict[str, Any] = {}
-    if getattr(args, "refine", False):
-        changes["refine"] = True
+    for flag in ("refine", "swaps"):
+        if getattr(args, flag, False):
+            changes[flag] = True
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
                 "joints"):

@@ -85,16 +85,20 @@ class Rig:
     frames: int
 
 
-def build_rig(tmp_path: Path, frames: int = 10, distractor_view: int | None = 0, dropout: tuple | None = None) -> Rig:
+def build_rig(tmp_path: Path, frames: int = 10, distractor_view: int | None = 0, dropout: tuple | None = None,
+              independent: bool = False) -> Rig:
     """Project a moving BODY_25B person into 4 cameras and write OpenPose JSON + a Pose2Sim TOML.
 
     distractor_view: in that view a larger second person (off to the side, 1 m closer) is added to every frame.
     dropout: (view, first, last) frames where that view has no detection file content.
+    independent: every frame a person at an independent random place within 0.6 m (not a sequence).
     """
     cams = make_cameras()
     T = frames
     t = np.arange(T)
     shift = np.stack([0.1 * np.sin(t / 3), 0.05 * t / T, np.zeros(T)], -1)
+    if independent:
+        shift = np.random.default_rng(1).uniform(-0.6, 0.6, (T, 3)) * np.array([1.0, 1.0, 0.0])
     world = BODY_25B_REST[None] + shift[:, None]
     V = len(cams)
     uv = cams.project(torch.from_numpy(world).unsqueeze(1).expand(T, V, 25, 3)).numpy()

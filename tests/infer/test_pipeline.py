@@ -64,6 +64,21 @@ def test_outputs_and_summary(tmp_path):
     assert len(doc["frames"]) == 8 and doc["joint_names"][0] == "Nose" and "RHeel" in doc["joint_names"]
 
 
+@pytest.mark.parametrize("kind", ["butterworth", "kalman"])
+def test_filter_never_mixes_independent_poses(tmp_path, kind):
+    # frames that are not a sequence (each pose elsewhere): the filter must leave them alone and say so, not smooth
+    # them into one another (which was ~0.5 m wrong)
+    rig = build_rig(tmp_path, frames=24, distractor_view=None, independent=True)
+    msgs = []
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                        small_config(method="dlt", overlays=0, plot=False, filter=FilterConfig(type=kind)),
+                        progress=False, log=msgs.append)
+    assert np.linalg.norm(res.joints - rig.world, axis=-1).max() < 0.03
+    np.testing.assert_allclose(res.joints, res.joints_raw, atol=1e-6)  # (nm: a 2-frame Kalman piece)
+    line = [m for m in msgs if m.startswith(f"filter {kind}")]
+    assert len(line) == 1 and "break(s)" in line[0] and "stay unfiltered" in line[0], msgs
+
+
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):
     rig = build_rig(tmp_path, frames=6, dropout=(2, 1, 3))
     msgs = []

@@ -9,11 +9,19 @@ from dataclasses import dataclass, field
 class FilterConfig:
     """Temporal post-processing of the 3D joints (after triangulation, per joint coordinate).
 
-    type: ``"none"`` or ``"butterworth"`` (zero-lag, as Pose2Sim: order/2 forwards and backwards).
+    type: ``"none"``, ``"butterworth"`` (zero-lag low-pass, as Pose2Sim: offline, steady motion below the
+        cut-off), ``"one_euro"`` (causal and adaptive: little lag on fast moves, strong smoothing when still; for
+        live use or jittery detections) or ``"kalman"`` (constant-velocity Kalman + RTS smoother: offline, bridges
+        missing frames, no ringing). See ``adafuse.infer.filter``.
     order: even order of the zero-lag filter (Pose2Sim: 4).
     cutoff_hz: cut-off frequency (Pose2Sim: 6 Hz).
-    interp_max_gap: missing runs up to this many frames are interpolated first (0: none; Pose2Sim: 10).
+    interp_max_gap: missing runs up to this many frames are interpolated first (0: none; Pose2Sim: 10); a longer
+        gap breaks the sequence: nothing is filtered across it.
     interp_kind: ``"cubic"`` (Pose2Sim's default) or ``"linear"``.
+    max_speed_m_s: a frame whose median joint moved faster than this from the previous one is a discontinuity (a
+        cut, another person, independent poses): nothing is filtered across it, and the run says where.
+    one_euro_min_cutoff_hz, one_euro_beta: One-Euro cut-off when still, and its rise per m/s of speed.
+    kalman_accel_m_s2, kalman_noise_m: the Kalman model's acceleration and measurement noise (standard deviations).
     """
 
     type: str = "none"
@@ -21,6 +29,11 @@ class FilterConfig:
     cutoff_hz: float = 6.0
     interp_max_gap: int = 10
     interp_kind: str = "cubic"
+    max_speed_m_s: float = 10.0
+    one_euro_min_cutoff_hz: float = 1.0
+    one_euro_beta: float = 10.0
+    kalman_accel_m_s2: float = 20.0
+    kalman_noise_m: float = 0.01
 
 
 @dataclass(frozen=True)

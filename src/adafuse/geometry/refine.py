@@ -236,7 +236,7 @@ def refine_points(
     shared = isinstance(cams, Cameras) and math.prod(cams.shape[:-1]) == 1  # one rig for every batch item
     cams, points, weights = _check(cams, points, weights)
     check_shape("X0", X0, (None, 3))
-    lead, V, N = points.shape[:-3], points.shape[-3], points.shape[-2]
+    lead, N = points.shape[:-3], points.shape[-2]
     try:
         X0 = X0.expand(*lead, N, 3)
     except RuntimeError:

@@ -178,7 +178,6 @@ def undo_swaps(
     if int(pairs.min()) < 0 or int(pairs.max()) >= J:
         raise ShapeError(f"pairs index joints 0..{J - 1}, got {pairs.min().item()}..{pairs.max().item()}")
     a, b = pairs[:, 0], pairs[:, 1]
-    P = a.numel()
     views = torch.arange(V, device=points.device)
     for _ in range(passes):
         cams64, _, (xu, xv), w, usable, _ = _prepare(cams, points, weights, checked=True)

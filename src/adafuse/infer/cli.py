@@ -49,7 +49,14 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
     parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
     parser.add_argument("--frames", nargs=2, type=int, metavar=("FIRST", "LAST"), help="frame range, inclusive")
-    parser.add_argument("--filter", choices=("none", "butterworth"), help="temporal filter (default none)")
+    parser.add_argument("--filter", choices=("none", "butterworth", "one_euro", "kalman"),
+                        help="temporal filter (default none): butterworth (zero-lag low-pass as Pose2Sim, offline, "
+                             "steady motion), one_euro (causal, adaptive: live use, jittery detections), kalman "
+                             "(constant-velocity Kalman + RTS smoother: offline, bridges missing frames, no "
+                             "ringing). Never applied across a gap longer than --interp-gap, a jump in frame "
+                             "numbers or a pose jump faster than --max-speed: the run says where")
+    parser.add_argument("--max-speed", dest="max_speed", type=float,
+                        help="m/s: a faster median joint motion between frames breaks the filter (10)")
     parser.add_argument("--cutoff", type=float, help="Butterworth cut-off in Hz (6)")
     parser.add_argument("--interp-gap", dest="interp_gap", type=int, help="interpolate gaps up to N frames (10)")
     parser.add_argument("--triangulation-weights", dest="triangulation_weights", choices=("confidence", "usable"))

@@ -36,7 +36,7 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, InferConfig
+from adafuse.config.infer import JOINT_SETS, METHODS, PERSON_SELECTIONS, FilterConfig, InferConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.engine import Reconstruction, get_method, reconstruct
 from adafuse.errors import AdafuseError
@@ -44,7 +44,7 @@ from adafuse.fusion.weightnet import load_weight_net as _load_net
 from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
-from adafuse.infer.filter import butterworth, interpolate_gaps
+from adafuse.infer.filter import SMOOTHERS, interpolate_gaps, min_frames, segments, smooth
 from adafuse.infer.outputs import summarize, write_outputs
 from adafuse.infer.sources import FrameReader, InferenceInputs, KeypointSequence, load_keypoint_sequence, match_cameras
 from adafuse.io import keypoints as kpio
@@ -114,8 +114,8 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"triangulation_weights must be confidence or usable, got {cfg.triangulation_weights!r}")
     if cfg.world_up not in ("z", "y"):
         raise AdafuseError(f"world_up must be 'z' or 'y', got {cfg.world_up!r}")
-    if cfg.filter.type not in ("none", "butterworth"):
-        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
+    if cfg.filter.type not in ("none", *SMOOTHERS):
+        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use one of {['none', *SMOOTHERS]}")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
 
@@ -436,6 +436,30 @@ def run_inference(
     return result
 
 
+def temporal_filter(points: np.ndarray, fps: float, fcfg: FilterConfig, frame_numbers: np.ndarray,
+                    say: Callable[[str], None]) -> np.ndarray:
+    """Gap filling and the configured smoother on each unbroken piece of (T, J, 3) ``points``; says where it broke."""
+    pieces, breaks = segments(points, fps, fcfg.interp_max_gap, fcfg.max_speed_m_s, frame_numbers)
+    need = min_frames(fcfg.type, fcfg.order)
+    short = [(s, e) for s, e in pieces if e - s < need]
+    left = (f"{len(short)} of {len(pieces)} piece(s) ({sum(e - s for s, e in short)} frames) are shorter than "
+            f"{need} frames and stay unfiltered" if short else "")
+    if breaks:
+        where = "; ".join(f"frame {int(frame_numbers[b.index])}: {b.detail}" for b in breaks[:3])
+        more = f" (and {len(breaks) - 3} more)" if len(breaks) > 3 else ""
+        left = f"; {left}" if left else ""
+        say(f"filter {fcfg.type}: not applied across {len(breaks)} break(s) in the sequence: {where}{more}{left}")
+    elif short:
+        say(f"filter {fcfg.type}: {left}")
+    out = points.astype(np.float64).copy()
+    for s, e in pieces:
+        out[s:e] = interpolate_gaps(points[s:e], fcfg.interp_max_gap, fcfg.interp_kind)
+    params = {"butterworth": {"cutoff": fcfg.cutoff_hz, "order": fcfg.order},
+              "one_euro": {"min_cutoff": fcfg.one_euro_min_cutoff_hz, "beta": fcfg.one_euro_beta},
+              "kalman": {"accel": fcfg.kalman_accel_m_s2, "noise": fcfg.kalman_noise_m}}[fcfg.type]
+    return smooth(out, fps, fcfg.type, pieces, **params)
+
+
 def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list[str],
            say: Callable[[str], None]) -> InferenceResult:
     """Temporal filter and summary of the gathered results."""
@@ -444,9 +468,8 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     if skipped:
         say(f"{skipped} of {T} frames have no triangulated joint (fewer than 2 usable cameras)")
     final = res.points
-    if cfg.filter.type == "butterworth":
-        final = interpolate_gaps(res.points, cfg.filter.interp_max_gap, cfg.filter.interp_kind)
-        final = butterworth(final, run.fps, cfg.filter.cutoff_hz, cfg.filter.order)
+    if cfg.filter.type != "none":
+        final = temporal_filter(res.points, run.fps, cfg.filter, np.asarray(run.frames), say)
     result = InferenceResult(
         joints=final, joints_raw=res.points.copy(), valid=res.valid, n_views=res.n_views, used=res.used,
         joints_2d=res.joints_2d, confidence=res.confidence, reprojection_error=res.reprojection_error,
@@ -486,6 +509,8 @@ def config_from_args(args: Any) -> tuple[InferenceInputs, InferConfig]:
         fchanges["cutoff_hz"] = args.cutoff
     if getattr(args, "interp_gap", None) is not None:
         fchanges["interp_max_gap"] = args.interp_gap
+    if getattr(args, "max_speed", None) is not None:
+        fchanges["max_speed_m_s"] = args.max_speed
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
     cfg = dataclasses.replace(cfg, **changes)

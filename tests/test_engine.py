@@ -5,16 +5,89 @@ import torch
 
 from adafuse.config.engine import EngineConfig
 from adafuse.config.infer import METHODS as INFER_METHODS
-from adafuse.engine import METHODS, TRIANGULATORS, reconstruct, reconstruct_methods
-from adafuse.errors import AdafuseError
+from adafuse.engine import METHODS, TRIANGULATORS, get_method, reconstruct, reconstruct_methods
+from adafuse.errors import AdafuseError, ShapeError
+from adafuse.fusion.synthetic import circle_rig, gaussian_heatmaps, random_pose
 from adafuse.geometry.camera import Cameras
 from adafuse.geometry.refine import refine_points
 from adafuse.geometry.triangulation import triangulate
-from adafuse.models.keypoints import keypoints_to_heatmaps
 from adafuse.models.crops import box_affine
+from adafuse.models.keypoints import keypoints_to_heatmaps
 
 
-def _rig(V: int = 5) -> Cameras:
+def _scene(B=3, V=4, J=6, seed=0):
+    cams, cams_hm, A = circle_rig(B, V, size=(64, 64), seed=seed)
+    # joints well inside every crop (a Gaussian cut by the heatmap edge pulls the soft-argmax inwards)
+    world = 0.5 * torch.stack([random_pose(J, torch.Generator().manual_seed(seed + b)) for b in range(B)])
+    uv = cams_hm.project(world.unsqueeze(1).expand(B, V, J, 3))
+    hm = gaussian_heatmaps(uv, (64, 64), sigma=2.0)
+    return cams, A.float(), hm, world
+
+
+def test_every_method_recovers_clean_joints():
+    cams, A, hm, world = _scene()
+    out = reconstruct_methods([m for m in METHODS if get_method(m).fusion != "adafuse"], hm, A, cams)
+    for name, r in out.items():
+        assert r.points.dtype == torch.float64 and r.valid.all(), name
+        assert float((r.points - world).norm(dim=-1).max()) < 0.02, name
+        assert float(r.reprojection_error.max()) < 6.0, name  # ~1.5 heatmap cells
+        assert r.used.shape == r.usable.shape == r.confidence.shape == hm.shape[:3]
+
+
+def test_view_weight_rules():
+    cams, A, hm, _ = _scene()
+    hm[:, 1] *= 0.4  # a less confident view
+    usable = reconstruct("nofuse", hm, A, cams, config=EngineConfig(view_weights="usable"))
+    conf = reconstruct("nofuse", hm, A, cams, config=EngineConfig(view_weights="confidence"))
+    assert usable.view_rule == "usable" and conf.view_rule == "confidence"
+    assert set(usable.view_weights.unique().tolist()) <= {0.0, 1.0}
+    assert torch.allclose(conf.view_weights, conf.confidence.double() * conf.usable)
+    # the confidence rule is exactly a weighted DLT of the same 2D joints with those weights
+    ref = triangulate(cams.to(dtype=torch.float64), conf.joints_2d, conf.view_weights)
+    assert torch.allclose(conf.points, ref.points.double(), atol=1e-9)
+    # a method that fixes its own rule ignores the call's rule
+    assert reconstruct("nofuse_weighted", hm, A, cams, config=EngineConfig("usable")).view_rule == "confidence"
+
+
+def test_a_masked_view_is_not_triangulated():
+    cams, A, hm, world = _scene()
+    mask = torch.ones(3, 4, dtype=torch.bool)
+    mask[0, 2] = False
+    r = reconstruct("scorefuse", hm, A, cams, view_mask=mask)
+    assert not r.used[0, 2].any() and r.used[1:, 2].all()
+    assert float((r.points - world).norm(dim=-1).max()) < 0.02
+
+
+def test_reprojection_error_against_the_input():
+    cams, A, hm, world = _scene()
+    B, V, J = hm.shape[:3]
+    det = cams.project(world.unsqueeze(1).expand(B, V, J, 3))
+    det[0, 1, 2] += torch.tensor([30.0, 40.0], dtype=det.dtype)  # one detection 50 px off the truth
+    r = reconstruct("nofuse", hm, A, cams, detections=det)
+    assert float(r.reprojection_error_input[0, 1, 2]) == pytest.approx(50.0, abs=6.0)
+    assert float(r.reprojection_error_input[1:].max()) < 6.0
+
+
+def test_bad_inputs_are_named():
+    cams, A, hm, _ = _scene()
+    with pytest.raises(AdafuseError, match="unknown method"):
+        reconstruct("magic", hm, A, cams)
+    with pytest.raises(AdafuseError, match="weight network"):
+        reconstruct("adafuse", hm, A, cams)
+    with pytest.raises(AdafuseError, match="view_weights"):
+        reconstruct("nofuse", hm, A, cams, config=EngineConfig(view_weights="loud"))
+    with pytest.raises(ShapeError, match="affine"):
+        reconstruct("nofuse", hm, A[:, :2], cams)
+    with pytest.raises(ShapeError, match="heatmaps"):
+        reconstruct("nofuse", hm[0], A, cams)
+    with pytest.raises(ShapeError, match="view_mask"):
+        reconstruct("nofuse", hm, A, cams, view_mask=torch.ones(3, 2, dtype=torch.bool))
+    assert get_method("ransac").triangulator == "ransac"
+
+
+# ---- the robust stage, refinement and swaps on a mixed-focal rig with a confidently wrong view --------------------
+
+def _mixed_rig(V: int = 5) -> Cameras:
     Ks, Rs, ts = [], [], []
     for v in range(V):
         a = 2 * math.pi * v / V
@@ -33,11 +106,11 @@ def _rig(V: int = 5) -> Cameras:
                           torch.tensor([[1000.0, 1000.0]] * V, dtype=torch.float64))
 
 
-def _scene(B: int = 4, J: int = 12, seed: int = 0):
+def _hard_scene(B: int = 4, J: int = 12, seed: int = 0):
     """Cameras, true joints (B, J, 3), detections (B, V, J, 2) with view 0 confidently wrong on joints 0-3, their
     heatmaps and affines (as ``KeypointHeatmaps`` renders them)."""
     g = torch.Generator().manual_seed(seed)
-    cams = _rig()
+    cams = _mixed_rig()
     V = cams.shape[0]
     X = torch.tensor([-0.3, -0.3, 0.2], dtype=torch.float64) + torch.rand(B, J, 3, generator=g, dtype=torch.float64) * \
         torch.tensor([0.6, 0.6, 1.4], dtype=torch.float64)
@@ -61,7 +134,7 @@ def test_method_registry_and_infer_choices_agree():
 
 
 def test_robust_stage_after_fusion_leaves_a_confident_wrong_view_out():
-    cams, X, det, hm, A = _scene()
+    cams, X, det, hm, A = _hard_scene()
     cfg = EngineConfig(ransac_threshold_px=15.0)
     out = reconstruct_methods(["scorefuse", "scorefuse+ransac", "pose2sim", "dlt"], hm, A, cams, config=cfg,
                               detections=det)
@@ -78,7 +151,7 @@ def test_robust_stage_after_fusion_leaves_a_confident_wrong_view_out():
 
 
 def test_refine_option_refines_in_pixels_over_the_views_used():
-    cams, X, det, hm, A = _scene(seed=1)
+    cams, X, det, hm, A = _hard_scene(seed=1)
     base = reconstruct("ransac", hm, A, cams, config=EngineConfig(ransac_threshold_px=15.0))
     ref_cfg = EngineConfig(ransac_threshold_px=15.0, refine=True, refine_loss="squared")
     refined = reconstruct("ransac", hm, A, cams, config=ref_cfg)
@@ -89,7 +162,7 @@ def test_refine_option_refines_in_pixels_over_the_views_used():
 
 
 def test_bad_engine_settings_are_refused():
-    cams, X, det, hm, A = _scene(B=1, J=3)
+    cams, X, det, hm, A = _hard_scene(B=1, J=3)
     with pytest.raises(AdafuseError, match="refine_loss"):
         reconstruct("nofuse", hm, A, cams, config=EngineConfig(refine=True, refine_loss="l1"))
     with pytest.raises(AdafuseError, match="exclusion_threshold_px"):
@@ -99,7 +172,7 @@ def test_bad_engine_settings_are_refused():
 
 
 def test_swaps_undone_before_fusion_and_reported():
-    cams, X, det, hm, A = _scene(seed=2, J=6)
+    cams, X, det, hm, A = _hard_scene(seed=2, J=6)
     names = ("lknee", "rknee", "left_hip", "right_hip", "LWrist", "RWrist")
     # joints 0/1 are 0.3 m apart in x: make them so, then swap view 2's pair in every frame
     X[:, 1] = X[:, 0] + torch.tensor([0.3, 0.1, 0.0], dtype=X.dtype)

@@ -226,7 +226,8 @@ def reconstruct_methods(
     check_config(config)
     cams_b = _check(heatmaps, affine, cams, view_mask, detections)
     fused = dict(fused or {})
-    cams64 = cams_b.to(dtype=torch.float64, device=heatmaps.device)
+    # one rig for all frames stays (V,): the triangulators broadcast it (and validate V cameras, not B x V)
+    cams64 = (cams if len(cams.shape) == 1 else cams_b).to(dtype=torch.float64, device=heatmaps.device)
     swapped = None
     if config.swaps:
         heatmaps, detections, swapped, fused = _undo_swaps(heatmaps, affine, cams64, fusion_config, view_mask,

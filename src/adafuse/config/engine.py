@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from adafuse.config.base import Checked, limit
+
 VIEW_WEIGHTS = ("usable", "confidence")
 REFINE_LOSSES = ("squared", "huber", "cauchy")
 
 
 @dataclass(frozen=True)
-class EngineConfig:
+class EngineConfig(Checked):
     """Settings of ``adafuse.engine.reconstruct``.
 
     Attributes:
@@ -34,15 +36,15 @@ class EngineConfig:
         swap_min_px: ... and the kept labels are off by more than this many pixels.
     """
 
-    view_weights: str = "usable"
-    ransac_threshold_px: float = 20.0
-    seed: int = 0
+    view_weights: str = limit("usable", choices=VIEW_WEIGHTS)
+    ransac_threshold_px: float = limit(20.0, ge=0)  # 0: evaluate picks one (triangulate_ransac needs > 0)
+    seed: int = limit(0, ge=0)
     refine: bool = False
-    refine_loss: str = "huber"
-    refine_scale_px: float = 10.0
-    refine_iterations: int = 10
-    exclusion_threshold_px: float = 15.0
-    exclusion_min_views: int = 2
+    refine_loss: str = limit("huber", choices=REFINE_LOSSES)
+    refine_scale_px: float = limit(10.0, gt=0)
+    refine_iterations: int = limit(10, ge=1)
+    exclusion_threshold_px: float = limit(15.0, gt=0)
+    exclusion_min_views: int = limit(2, ge=2)
     swaps: bool = False
-    swap_ratio: float = 0.5
-    swap_min_px: float = 10.0
+    swap_ratio: float = limit(0.5, gt=0, le=1)
+    swap_min_px: float = limit(10.0, ge=0)

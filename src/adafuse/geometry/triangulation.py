@@ -104,10 +104,10 @@ def _check(cams: Cameras, points: Tensor, weights: Tensor | None) -> tuple[Camer
             weights = weights.expand(*lead, V, N)
         except RuntimeError:
             raise ShapeError(f"weights shape {tuple(weights.shape)} does not broadcast to {(*lead, V, N)}") from None
-        for bad, what in ((torch.isnan(weights), "NaN"), (torch.isinf(weights), "inf"), (weights < 0, "negative")):
-            n_bad = int(bad.sum())
-            if n_bad:
-                raise ShapeError(f"weights must be finite and >= 0 (use 0 to ignore a view), got {n_bad} {what} value(s)")
+        if not bool(torch.isfinite(weights).all()) or bool((weights < 0).any()):
+            # an inf weight made the normal equations NaN: the point came back NaN, valid False, without a word
+            bad = "NaN" if bool(torch.isnan(weights).any()) else "inf" if bool(torch.isinf(weights).any()) else "< 0"
+            raise ShapeError(f"weights must be finite and >= 0 (use 0 to ignore a view), got {bad} values")
     return cams, points, weights
 
 

@@ -33,6 +33,7 @@ from adafuse.geometry.triangulation import (
     _project_planar,
     _quadrics,
     _solve,
+    triangulate_ransac,
 )
 
 __all__ = ["triangulate_exclusion", "undo_swaps"]
@@ -141,15 +142,16 @@ def undo_swaps(
     ratio: float = 0.5,
     min_px: float = 10.0,
     passes: int = 2,
+    threshold_px: float = 20.0,
 ) -> tuple[Tensor, Tensor | None, Tensor]:
     """Undo left/right swaps per view: keep, for every paired joint of every view, the labelling the others agree on.
 
     For a pair (a, b) (left and right knee, ...) and a view v, both joints are triangulated from the *other* views
-    (the weighted DLT without v: its normal matrices minus v's) and projected into v. With ``e_keep`` the summed
-    pixel distance of v's a and b detections to those projections and ``e_swap`` the same with a and b exchanged,
-    v's pair is swapped when ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. Each pass swaps at most one view
-    per pair and point (the one that gains most), so a second swapped view does not hide the first; a pair needs
-    both joints in v and in at least two other views.
+    by RANSAC (``triangulate_ransac`` with v's weights 0, so a second swapped or wrong view among them is left out,
+    where a plain DLT would be pulled by it) and projected into v. With ``e_keep`` the summed pixel distance of v's
+    a and b detections to those projections and ``e_swap`` the same with a and b exchanged, v's pair is swapped when
+    ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. Each pass swaps at most one view per pair and point (the
+    one that gains most); a pair needs both joints in v and a consensus of at least two other views.
 
     Args:
         cams: cameras (*, V).
@@ -160,6 +162,7 @@ def undo_swaps(
         min_px: the kept labelling must be off by more than this (left and right seen nearly on top of each other
             are never swapped: it would not matter).
         passes: at most this many swaps per pair and point.
+        threshold_px: inlier threshold of the leave-one-out RANSAC, image pixels.
 
     Returns:
         points (*, V, J, 2) and weights (*, V, J) with the swaps undone, and ``swapped`` (*, V, J) bool (True on
@@ -167,10 +170,11 @@ def undo_swaps(
     """
     if not isinstance(pairs, Tensor) or pairs.dim() != 2 or pairs.shape[-1] != 2:
         raise ShapeError(f"pairs must be a (P, 2) tensor of joint indices, got {getattr(pairs, 'shape', pairs)}")
-    if not (0 < ratio <= 1) or min_px < 0 or passes < 0:
-        raise ShapeError(f"need 0 < ratio <= 1, min_px >= 0 and passes >= 0, got {ratio}, {min_px}, {passes}")
+    if not (0 < ratio <= 1) or min_px < 0 or passes < 0 or threshold_px <= 0:
+        raise ShapeError(f"need 0 < ratio <= 1, min_px >= 0, passes >= 0 and threshold_px > 0, got {ratio}, {min_px}, "
+                         f"{passes}, {threshold_px}")
     cams, points, weights = _check(cams, points, weights)
-    lead, V, J = points.shape[:-3], points.shape[-3], points.shape[-2]
+    V, J = points.shape[-3], points.shape[-2]
     swapped = torch.zeros(points.shape[:-1], dtype=torch.bool, device=points.device)
     if points.numel() == 0 or pairs.numel() == 0 or V < 3:
         return points, weights, swapped
@@ -178,27 +182,32 @@ def undo_swaps(
     if int(pairs.min()) < 0 or int(pairs.max()) >= J:
         raise ShapeError(f"pairs index joints 0..{J - 1}, got {pairs.min().item()}..{pairs.max().item()}")
     a, b = pairs[:, 0], pairs[:, 1]
+    P = a.numel()
+    ab = torch.cat([a, b])  # (2P,) the paired joints: only they are triangulated
     views = torch.arange(V, device=points.device)
     for _ in range(passes):
-        cams64, _, (xu, xv), w, usable, _ = _prepare(cams, points, weights, checked=True)
-        Pm, c, s = _normalised_projections(cams64)
-        Q = _quadrics(Pm)
-        Mv = Q @ (_coefficients(xu, xv) * (w * w).unsqueeze(-2))  # (*, V, 16, J)
-        M_out = Mv.sum(-3, keepdim=True) - Mv  # (*, V, 16, J): every view's leave-one-out normal matrices
-        X, ok = _solve(M_out, c.unsqueeze(-2), s.unsqueeze(-1), "linear")  # (*, V, J, 3) without view v
-        n_other = usable.sum(-2, keepdim=True) - usable.to(torch.int64)  # (*, V, J)
-        ok = ok & (n_other >= 2)
-        # project the leave-one-out joints into their own left-out view
-        pu, pv, _ = _project_planar(cams64, X, hypotheses=True)  # (*, V(X from), V(into), J)
-        idx = views.view(V, 1, 1).expand(*lead, V, 1, J)
-        pu = torch.gather(pu, -2, idx).squeeze(-2)  # (*, V, J): view v's projection of its leave-one-out joint
-        pv = torch.gather(pv, -2, idx).squeeze(-2)
-        obs = points.to(torch.float64)
-        ou, ov = obs[..., 0], obs[..., 1]
-        d = lambda i, k: torch.hypot(pu[..., i] - ou[..., k], pv[..., i] - ov[..., k])  # noqa: E731
-        e_keep = d(a, a) + d(b, b)  # (*, V, P)
-        e_swap = d(a, b) + d(b, a)
-        valid = usable[..., a] & usable[..., b] & ok[..., a] & ok[..., b]
+        pts = points[..., ab, :]  # (*, V, 2P, 2)
+        finite = torch.isfinite(pts).all(-1)
+        base = finite.to(torch.float64) if weights is None else torch.where(
+            finite, weights[..., ab].to(torch.float64), torch.zeros((), dtype=torch.float64))
+        X, ok = [], []
+        for v in range(V):  # leave view v out: its weights 0
+            wv = base.clone()
+            wv[..., v, :] = 0.0
+            tri = triangulate_ransac(cams, pts, wv, threshold_px=threshold_px, fallback=False)
+            X.append(tri.points)
+            ok.append(tri.valid & (tri.n_views >= 2))
+        X = torch.stack(X, -3)  # (*, V, 2P, 3): view v's leave-one-out joints
+        ok = torch.stack(ok, -2)  # (*, V, 2P)
+        proj = cams.to(dtype=torch.float64).project(torch.nan_to_num(X.to(torch.float64)))
+        obs = pts.to(torch.float64)
+        d = lambda i, k: (proj[..., i, :] - obs[..., k, :]).norm(dim=-1)  # noqa: E731
+        A, Bm = slice(0, P), slice(P, 2 * P)
+        e_keep = d(A, A) + d(Bm, Bm)  # (*, V, P)
+        e_swap = d(A, Bm) + d(Bm, A)
+        have = (base > 0)
+        valid = have[..., A] & have[..., Bm] & ok[..., A] & ok[..., Bm]
+        e_keep, e_swap = torch.nan_to_num(e_keep, nan=0.0), torch.nan_to_num(e_swap, nan=float("inf"))
         fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px)
         gain = torch.where(fire, e_keep - e_swap, torch.full_like(e_keep, -1.0))
         best = gain.argmax(-2, keepdim=True)  # (*, 1, P): one view per pair and pass

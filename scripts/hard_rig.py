@@ -41,7 +41,8 @@ from adafuse.engine import METHODS, reconstruct_methods
 from adafuse.fusion.weightnet import load_weight_net, shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.geometry.refine import refine_points
-from adafuse.geometry.triangulation import triangulate
+from adafuse.geometry.robust import undo_swaps
+from adafuse.geometry.triangulation import triangulate, triangulate_ransac
 from adafuse.io.atomic import write_text_atomic
 from adafuse.infer.persons import detection_boxes
 from adafuse.models.base import Frames
@@ -119,6 +120,47 @@ def corrupt(cams: Cameras, X: torch.Tensor, seed: int):
     return torch.cat([det, conf.unsqueeze(-1)], -1), clean, (swapped | moved) & ~missing, swapped & ~missing, missing
 
 
+def refine_on_clean(cams: Cameras, clean: torch.Tensor, X: torch.Tensor, cfg: EngineConfig, n: int = 300) -> dict:
+    """Refinement on clean detections (every view, 1.5 px noise): the engine's ``--refine`` (its loss, scale and
+    iterations) from the DLT, its squared pixel cost over scipy.optimize.least_squares' optimum on ``n`` joints."""
+    from scipy.optimize import least_squares
+
+    V = cams.shape[0]
+    obs = clean.permute(1, 0, 2, 3).reshape(V, -1, 2)  # (V, B * J, 2)
+    truth = X.reshape(-1, 3)
+    dlt = triangulate(cams, obs)
+    ref = refine_points(cams, obs, None, dlt.points, loss=cfg.refine_loss, scale_px=cfg.refine_scale_px,
+                        iterations=cfg.refine_iterations)
+    ratios, ratios_dlt = [], []
+    for i in range(min(n, obs.shape[1])):
+        def fun(x, o=obs[:, i]):
+            return (cams.project(torch.as_tensor(x).view(1, 1, 3).expand(V, 1, 3))[:, 0] - o).flatten().numpy()
+
+        opt = least_squares(fun, dlt.points[i].numpy(), method="lm", xtol=1e-14, ftol=1e-14)
+        best = max(float((opt.fun ** 2).sum()), 1e-300)
+        ratios.append(float((fun(ref.points[i].numpy()) ** 2).sum()) / best)
+        ratios_dlt.append(float((fun(dlt.points[i].numpy()) ** 2).sum()) / best)
+    return {"joints": len(ratios), "loss": cfg.refine_loss, "scale_px": cfg.refine_scale_px,
+            "iterations": cfg.refine_iterations, "refined_cost_over_optimum_mean": float(np.mean(ratios)),
+            "refined_cost_over_optimum_max": float(np.max(ratios)), "dlt_cost_over_optimum_mean": float(np.mean(ratios_dlt)),
+            "dlt_mm": mpjpe(dlt.points, truth)[0], "refined_mm": mpjpe(ref.points, truth)[0]}
+
+
+def goals(r: dict) -> dict:
+    """The issue's goals on this rig, measured."""
+    ada = [m for m in r["mpjpe_mm"]["plain"] if m.startswith("adafuse")]
+    best = min(((r["mpjpe_mm"][v][m], v, m) for v in r["mpjpe_mm"] for m in ada))
+    ransac = r["mpjpe_mm"]["plain"]["ransac"]
+    return {"best_adafuse_based": {"mm": best[0], "variant": best[1], "method": best[2]},
+            "ransac_plain_mm": ransac, "ransac_best_mm": min(r["mpjpe_mm"][v]["ransac"] for v in r["mpjpe_mm"]),
+            "best_adafuse_over_ransac_plain": best[0] / ransac,
+            "best_adafuse_over_ransac_same_variant": best[0] / r["mpjpe_mm"][best[1]]["ransac"],
+            "best_adafuse_over_oracle": best[0] / r["oracle_dlt_mm"],
+            "met_adafuse_le_0.6_ransac": best[0] <= 0.6 * ransac,
+            "met_adafuse_le_2_oracle": best[0] <= 2 * r["oracle_dlt_mm"],
+            "met_refine_within_1_percent": r["refine_on_clean"]["refined_cost_over_optimum_max"] <= 1.01}
+
+
 def mpjpe(points: torch.Tensor, X: torch.Tensor) -> tuple[float, float]:
     e = (points - X).norm(dim=-1)
     ok = torch.isfinite(e)
@@ -149,6 +191,7 @@ def main() -> None:
     base_cfg = EngineConfig(view_weights="confidence", ransac_threshold_px=20.0)
     pts = {v: {m: [] for m in names} for v in variants}
     fired = {v: 0 for v in variants}
+    j2d = {"nofuse": [], "adafuse": []}  # 2D joints (swaps undone) of the fusions, for the 2D error table
     for s in range(0, args.poses, args.batch):
         sl = slice(s, s + args.batch)
         k = kp[sl].float()
@@ -159,9 +202,40 @@ def main() -> None:
                                       have, kp[sl, ..., :2], joint_names=OCCLUSION_PERSON)
             for m in names:
                 pts[vname][m].append(res[m].points)
+            if vname == "swaps":
+                for m in j2d:
+                    j2d[m].append(res[m].joints_2d)
             sw = res[names[0]].swapped
             fired[vname] += 0 if sw is None else int(sw.sum())
     table = {v: {m: mpjpe(torch.cat(pts[v][m]), X) for m in names} for v in variants}
+    det, conf = kp[..., :2], kp[..., 2]
+    # the detections themselves (no heatmaps): what RANSAC gets without the 64 x 64 rendering
+    det_ransac = triangulate_ransac(cams, det, conf, threshold_px=base_cfg.ransac_threshold_px)
+    pairs = torch.tensor(left_right_pairs(OCCLUSION_PERSON))
+    det_u, conf_u, _ = undo_swaps(cams, det, conf, pairs, base_cfg.swap_ratio, base_cfg.swap_min_px)
+    det_ransac_u = triangulate_ransac(cams, det_u, conf_u, threshold_px=base_cfg.ransac_threshold_px)
+    extra = {"RANSAC on the detections (no heatmaps)": mpjpe(det_ransac.points, X)[0],
+             "RANSAC on the detections, swaps undone": mpjpe(det_ransac_u.points, X)[0]}
+    # by the number of uncorrupted views a joint has (the rest wrong, swapped or missing)
+    n_good = (~wrong & ~missing).sum(1)  # (B, J)
+    by_good = {}
+    for label_, P in (("RANSAC (swaps)", torch.cat(pts["swaps"]["ransac"])),
+                      ("AdaFuse (swaps)", torch.cat(pts["swaps"]["adafuse"])),
+                      ("AdaFuse + RANSAC (swaps)", torch.cat(pts["swaps"]["adafuse+ransac"])),
+                      ("RANSAC on the detections, swaps undone", det_ransac_u.points)):
+        e = (P - X).norm(dim=-1) * 1000
+        by_good[label_] = [float(e[(n_good == k) & torch.isfinite(e)].mean()) if bool((n_good == k).any()) else None
+                           for k in range(7)]
+    share_good = [float((n_good == k).float().mean()) for k in range(7)]
+    # 2D error of the fused joints against the true projections, on uncorrupted and on wrong views
+    proj = cams.project(X.unsqueeze(1).expand(*det.shape[:-1], 3))
+    good2d = ~wrong & ~missing
+    err2d = {}
+    for m in j2d:
+        e = (torch.cat(j2d[m]) - proj).norm(dim=-1)
+        err2d[m] = {"uncorrupted_median_px": float(e[good2d].median()), "uncorrupted_p99_px": float(e[good2d].quantile(0.99)),
+                    "wrong_median_px": float(e[wrong].median())}
+    clean_check = refine_on_clean(cams, clean, X, base_cfg)
     # oracle: the clean detections of the joints that were not corrupted (confidence weights)
     good = ~wrong & ~missing
     w = torch.where(good, kp[..., 2], torch.zeros_like(kp[..., 2]))
@@ -175,11 +249,15 @@ def main() -> None:
         "mpjpe_mm": {v: {m: table[v][m][0] for m in names} for v in variants},
         "triangulated": {v: {m: table[v][m][1] for m in names} for v in variants},
         "oracle_dlt_mm": mpjpe(oracle.points, X)[0], "oracle_pixel_optimum_mm": mpjpe(optimum.points, X)[0],
+        "extra_mm": extra, "mpjpe_by_uncorrupted_views_mm": by_good, "share_by_uncorrupted_views": share_good,
+        "fused_2d_error": err2d, "refine_on_clean": clean_check,
         "seconds": round(time.perf_counter() - t0, 1), "torch": torch.__version__, "python": platform.python_version(),
     }
+    result["goals"] = goals(result)
     write_text_atomic(out / "results.json", json.dumps(result, indent=1))
     if args.report:
         write_text_atomic(Path(args.report), report(result, names))
+        write_text_atomic(Path(args.report).with_suffix(".json"), json.dumps(result, indent=1))
     print(json.dumps({k: result[k] for k in ("oracle_dlt_mm", "oracle_pixel_optimum_mm", "seconds")}))
 
 
@@ -187,18 +265,31 @@ def report(r: dict, names: list[str]) -> str:
     from adafuse.engine import label
 
     v = list(r["mpjpe_mm"])
+    g = r["goals"]
     L = ["# Hard rig: every method, with and without refinement and swap undoing", "",
-         "Made by `scripts/hard_rig.py` (the generator; no data is committed):", "",
+         "Made by `scripts/hard_rig.py` (the generator; no data is committed), on one CPU thread:", "",
          f"    PYTHONPATH=src python scripts/hard_rig.py --out /tmp/hard-rig --poses {r['poses']} --seed {r['seed']} "
          "--report docs/hard-rig.md", "",
-         f"6 cameras, focal lengths {', '.join(str(int(f)) for f in r['focal_px'])} px, three portrait and three "
-         "landscape 1920 x 1080 images, OpenCV distortion; "
-         f"{r['poses']} independent poses. Detections: 1.5 px noise, {r['wrong_fraction']:.1%} of the joints "
-         f"confidently wrong ({r['swapped_fraction']:.1%} left/right swaps, the rest 30-150 px off), "
-         f"{r['missing_fraction']:.1%} missing. Keypoints mode (detections rendered as 64 x 64 heatmaps), shipped "
-         "AdaFuse weight net, confidence view weights, RANSAC threshold 20 px, refinement Huber 10 px.", "",
-         f"Oracle DLT (clean detections of the uncorrupted joints only): **{r['oracle_dlt_mm']:.1f} mm**; the pixel "
+         f"6 cameras, focal lengths {', '.join(str(int(f)) for f in r['focal_px'])} px, three portrait (1080 x 1920) "
+         "and three landscape (1920 x 1080) images, OpenCV distortion; "
+         f"{r['poses']} independent poses of the 15 Occlusion-Person joints. Detections: 1.5 px noise, confidences "
+         f"U(0.6, 1); {r['wrong_fraction']:.1%} of the joints confidently wrong ({r['swapped_fraction']:.1%} left/right "
+         f"swaps, the rest 30-150 px off, same confidences), {r['missing_fraction']:.1%} missing. Keypoints mode as "
+         "`adafuse infer --keypoints` runs it (detections rendered as 64 x 64 heatmaps), shipped AdaFuse weight net, "
+         "confidence view weights, RANSAC threshold 20 px, refinement Huber 10 px.", "",
+         f"Oracle DLT (the clean detections of the uncorrupted joints only): **{r['oracle_dlt_mm']:.1f} mm**; the pixel "
          f"optimum on them (oracle refined, squared loss): {r['oracle_pixel_optimum_mm']:.1f} mm.", "",
+         "## Goals", "",
+         f"- Best AdaFuse-based method <= 0.6 x RANSAC: **{'met' if g['met_adafuse_le_0.6_ransac'] else 'not met'}**. "
+         f"Best is `{g['best_adafuse_based']['method']}` with {g['best_adafuse_based']['variant']}: "
+         f"{g['best_adafuse_based']['mm']:.1f} mm = {g['best_adafuse_over_ransac_plain']:.2f} x plain RANSAC "
+         f"({g['ransac_plain_mm']:.1f} mm), {g['best_adafuse_over_ransac_same_variant']:.2f} x RANSAC with the same "
+         "options.",
+         f"- ... and <= 2 x the oracle: **{'met' if g['met_adafuse_le_2_oracle'] else 'not met'}** "
+         f"({g['best_adafuse_over_oracle']:.1f} x).",
+         f"- Refinement within 1 % of the pixel optimum on clean detections: "
+         f"**{'met' if g['met_refine_within_1_percent'] else 'not met'}** (see below).", "",
+         "## Every method", "",
          f"Left/right swaps undone (`--swaps`): {r['swaps_undone'].get('swaps', 0)} joints "
          f"(of {r['swapped_joints']} swapped in the detections).", "",
          "MPJPE in mm over the joints each method triangulates (share triangulated in brackets when below 100 %):", "",
@@ -209,7 +300,29 @@ def report(r: dict, names: list[str]) -> str:
             e, share = r["mpjpe_mm"][x][m], r["triangulated"][x][m]
             cells.append(f"{e:.1f}" + (f" ({share:.0%})" if share < 0.995 else ""))
         L.append(f"| {label(m)} (`{m}`) | " + " | ".join(cells) + " |")
-    L += ["", f"Run time {r['seconds']} s on one CPU thread (torch {r['torch']}).", ""]
+    L += ["", "Without the heatmap step (triangulation of the detections themselves, same threshold): "
+          + "; ".join(f"{k} {e:.1f} mm" for k, e in r["extra_mm"].items()) + ".", "",
+          "## Where the error is", "",
+          "Mean error (mm) by how many of the 6 views have the joint uncorrupted (neither wrong, swapped nor missing); "
+          "the oracle never sees the others:", "",
+          "| uncorrupted views | " + " | ".join(str(k) for k in range(7)) + " |", "| --- |" + " --- |" * 7,
+          "| share of joints | " + " | ".join(f"{s:.1%}" for s in r["share_by_uncorrupted_views"]) + " |"]
+    for k, row in r["mpjpe_by_uncorrupted_views_mm"].items():
+        L.append(f"| {k} | " + " | ".join("-" if e is None else f"{e:.0f}" for e in row) + " |")
+    e2 = r["fused_2d_error"]
+    L += ["", "2D error of the joints the triangulators get (swaps undone) against the true projections, px:", "",
+          "| fusion | uncorrupted views, median | uncorrupted views, 99th percentile | wrong views, median |",
+          "| --- | --- | --- | --- |"]
+    for m, d in e2.items():
+        L.append(f"| {m} | {d['uncorrupted_median_px']:.1f} | {d['uncorrupted_p99_px']:.1f} | {d['wrong_median_px']:.1f} |")
+    c = r["refine_on_clean"]
+    L += ["", "## Refinement on clean detections", "",
+          f"Every view, 1.5 px noise, the engine's `--refine` ({c['loss']}, {c['scale_px']:g} px, {c['iterations']} "
+          f"iterations) from the pixel DLT; squared pixel cost over scipy.optimize.least_squares' optimum on "
+          f"{c['joints']} joints: mean {c['refined_cost_over_optimum_mean']:.6f}, max "
+          f"{c['refined_cost_over_optimum_max']:.6f} (the DLT itself: mean {c['dlt_cost_over_optimum_mean']:.4f}). "
+          f"MPJPE {c['dlt_mm']:.2f} mm (DLT) -> {c['refined_mm']:.2f} mm (refined).", "",
+          f"Run time {r['seconds']} s on one CPU thread (torch {r['torch']}).", ""]
     return "\n".join(L)
 
 

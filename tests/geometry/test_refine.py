@@ -94,11 +94,12 @@ def test_matches_scipy_least_squares_on_random_rigs(seed, V, loss, scale, outlie
     r = refine_points(cams, x, w, start, loss=loss, scale_px=scale, iterations=30)
     for n in range(N):
         fun, rho, cost = _scipy_problem(cams, x[:, n].numpy(), w[:, n].numpy(), loss, scale)
-        ref = least_squares(fun, start[n].numpy(), loss=rho, xtol=1e-15, ftol=1e-15, gtol=1e-15).x
-        ours = r.points[n].numpy()
-        # never worse than scipy's optimum; the same point where the cost is convex near it (always for squared)
+        opt = least_squares(fun, start[n].numpy(), loss=rho, xtol=1e-15, ftol=1e-15, gtol=1e-15)
+        ref, ours = opt.x, r.points[n].numpy()
+        # never worse than scipy's optimum; the same point where the cost is convex near it (always for squared) and
+        # scipy converged (status 0: its evaluation limit, hit on flat Huber costs with most views in the outer part)
         assert cost(ours) <= cost(ref) * (1 + 1e-9) + 1e-9
-        if loss != "cauchy":
+        if loss != "cauchy" and opt.status > 0:
             np.testing.assert_allclose(ours, ref, atol=1e-6, rtol=0)
 
 

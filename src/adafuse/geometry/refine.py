@@ -116,7 +116,7 @@ def _cost_and_system(cams, X, ou, ov, w2, loss, d, alpha: float = 0.0, with_syst
     H = [(Ju[i] * Ju[k] + Jv[i] * Jv[k]) * om for i, k in pairs]
     if loss != "squared":
         # (clamped radial curvature - rho') / s, times w^2: the rank-one correction along r
-        radial = torch.maximum(d1 + 2 * s0 * d2, alpha * d1)
+        radial = torch.maximum(d1 + 2 * s0 * d2, alpha * d1)  # alpha: a number or (N,) per point
         c = torch.where(s0 > 0, w2 * (radial - d1) / s0.clamp_min(1e-300), torch.zeros_like(s))
         H = [h + c * Jr[i] * Jr[k] for h, (i, k) in zip(H, pairs)]
     H = [h.sum(-2) for h in H]
@@ -172,6 +172,63 @@ def _refine_block(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
     return X
 
 
+def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
+    """LM as ``_refine_block`` for one rig (V,) with every point on its own schedule: ou, ov, w2 (V, n), X (n, 3).
+
+    Each point leaves the computation once its step is below ``xtol`` in its last phase (IRLS, then full
+    curvature, for robust losses), so later iterations only cost the points still moving (a block of thousands of
+    points otherwise runs every iteration for its slowest point). Same steps, decisions and result per point as
+    ``_refine_block`` would take for that point alone."""
+    n = X.shape[0]
+    irls_n = iterations // 2 + 1 if loss != "squared" else 0
+    X = X.clone()
+    idx = torch.arange(n, device=X.device)  # the points still moving
+    phase_irls = torch.full((n,), irls_n > 0, dtype=torch.bool, device=X.device)
+    irls_left = torch.full((n,), irls_n, dtype=torch.long, device=X.device)  # IRLS iterations a point may still take
+    oa, va, wa = ou, ov, w2  # the observations of the points still moving
+
+    cost, H, g = _cost_and_system(cams64, X, oa, va, wa, loss, d, alpha=phase_irls.to(torch.float64))
+    lam = torch.full_like(cost, 1e-3)
+    for i in range(iterations):
+        step = _solve3(H, g, lam)
+        Xa = X[idx]
+        Xn = Xa + step
+        irls_left[idx] -= phase_irls[idx].long()
+        # the candidate's system with the curvature of the next iteration: IRLS while the point has IRLS left
+        switch_now = phase_irls[idx] & (irls_left[idx] <= 0)
+        nxt = phase_irls[idx] & ~switch_now
+        cost_n, Hn, gn = _cost_and_system(cams64, Xn, oa, va, wa, loss, d, alpha=nxt.to(torch.float64))
+        better = cost_n <= cost
+        Xa = torch.where(better.unsqueeze(-1), Xn, Xa)
+        X[idx] = Xa
+        cost = torch.where(better, cost_n, cost)
+        if i + 1 == iterations:
+            break
+        small = step.abs().amax(-1) <= xtol
+        done = small & ~phase_irls[idx]  # converged in its last phase: leaves
+        switch = phase_irls[idx] & (small | switch_now)  # IRLS over: rebuild the kept point's system, full curvature
+        H = [torch.where(better, hn, h) for hn, h in zip(Hn, H)]
+        g = [torch.where(better, gn_, g_) for gn_, g_ in zip(gn, g)]
+        lam = torch.where(better, lam * 0.2, lam * 10).clamp(1e-9, 1e9)
+        if bool(switch.any()):
+            phase_irls[idx[switch]] = False
+            c2, H2, g2 = _cost_and_system(cams64, X[idx[switch]], oa[:, switch], va[:, switch], wa[:, switch], loss,
+                                          d, alpha=0.0)
+            cost = cost.masked_scatter(switch, c2)
+            H = [h.masked_scatter(switch, h2) for h, h2 in zip(H, H2)]
+            g = [g_.masked_scatter(switch, g2_) for g_, g2_ in zip(g, g2)]
+            lam = torch.where(switch, torch.full_like(lam, 1e-3), lam)
+        if bool(done.any()):
+            keep = ~done
+            idx, cost, lam = idx[keep], cost[keep], lam[keep]
+            oa, va, wa = oa[:, keep], va[:, keep], wa[:, keep]
+            H = [h[keep] for h in H]
+            g = [g_[keep] for g_ in g]
+            if idx.numel() == 0:
+                break
+    return X
+
+
 def _solve_blocks(cams64, ou, ov, w2, X, loss, d, iterations, xtol, shared):
     """Cache-sized blocks of points: ou, ov, w2 (*, V, N), X (*, N, 3) -> X (*, N, 3).
 
@@ -185,8 +242,9 @@ def _solve_blocks(cams64, ou, ov, w2, X, loss, d, iterations, xtol, shared):
         Xf = _solve_blocks(cams1, fold(ou), fold(ov), fold(w2), X.reshape(L * N, 3), loss, d, iterations, xtol, False)
         return Xf.reshape(*lead, N, 3)
     step = max(256, _BLOCK // max(1, V * math.prod(lead)))
+    block = _refine_active if len(lead) == 0 and len(cams64.shape) == 1 else _refine_block
     parts = [
-        _refine_block(cams64, ou[..., sl], ov[..., sl], w2[..., sl], X[..., sl, :], loss, d, iterations, xtol)
+        block(cams64, ou[..., sl], ov[..., sl], w2[..., sl], X[..., sl, :], loss, d, iterations, xtol)
         for sl in (slice(n0, n0 + step) for n0 in range(0, N, step))
     ]
     return torch.cat(parts, -2) if len(parts) > 1 else parts[0]

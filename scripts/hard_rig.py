@@ -315,6 +315,32 @@ def report(r: dict, names: list[str]) -> str:
           "| --- | --- | --- | --- |"]
     for m, d in e2.items():
         L.append(f"| {m} | {d['uncorrupted_median_px']:.1f} | {d['uncorrupted_p99_px']:.1f} | {d['wrong_median_px']:.1f} |")
+    share = r["share_by_uncorrupted_views"]
+    few = sum(share[:3])
+    rs = r["mpjpe_by_uncorrupted_views_mm"]["RANSAC (swaps)"]
+    mm = r["mpjpe_mm"]
+    L += ["", "## Reading", "",
+          f"- The error is in the joints with few uncorrupted views: {few:.1%} of the joints have at most 2 of 6. When "
+          "the other views are wrong at random, or two swapped views agree with each other, no consensus can tell "
+          "which two views are right; on joints with 4, 5 or 6, RANSAC is close to the oracle "
+          f"({rs[4]:.1f}, {rs[5]:.1f}, {rs[6]:.1f} mm against {r['oracle_dlt_mm']:.1f}). The oracle never sees a wrong view, so reaching 2 x the "
+          "oracle would take a prior beyond multi-view consistency (bone lengths, temporal continuity), which "
+          "independent poses do not give.",
+          f"- Fusion moves a wrong view's joint to {e2['adafuse']['wrong_median_px']:.1f} px (median) from the truth "
+          f"(without fusion: {e2['nofuse']['wrong_median_px']:.1f} px), but it also pulls uncorrupted views (99th "
+          f"percentile {e2['adafuse']['uncorrupted_p99_px']:.0f} px against {e2['nofuse']['uncorrupted_p99_px']:.1f} "
+          "without fusion). The fused joints of a frame are no longer independent views, so a consensus on them "
+          f"(`adafuse+ransac`, {mm['swaps']['adafuse+ransac']:.1f} mm with swaps undone) is worse than a consensus "
+          f"on the detections (`ransac`, {mm['swaps']['ransac']:.1f} mm). With confidently wrong detections drawn as "
+          "clean heatmaps, a heatmap holds nothing for the weight net to judge; the robust stage after fusion "
+          f"still gains over fusion alone (`adafuse` {mm['swaps']['adafuse']:.1f} mm).",
+          f"- Undoing swaps helps every method (RANSAC {mm['plain']['ransac']:.1f} -> {mm['swaps']['ransac']:.1f} mm, "
+          f"AdaFuse {mm['plain']['adafuse']:.1f} -> {mm['swaps']['adafuse']:.1f}); refinement helps the plain DLTs "
+          f"most (NoFuse {mm['swaps']['nofuse']:.1f} -> {mm['swaps+refine']['nofuse']:.1f} mm with swaps undone: "
+          "its Huber loss discounts the wrong views the DLT kept).",
+          f"- The heatmap step costs RANSAC nothing here: on NoFuse's heatmap joints {mm['swaps']['ransac']:.1f} mm, "
+          f"on the detections themselves {r['extra_mm']['RANSAC on the detections, swaps undone']:.1f} mm (swaps "
+          "undone)."]
     c = r["refine_on_clean"]
     L += ["", "## Refinement on clean detections", "",
           f"Every view, 1.5 px noise, the engine's `--refine` ({c['loss']}, {c['scale_px']:g} px, {c['iterations']} "

@@ -125,3 +125,29 @@ def test_bad_inputs():
         cams.project(torch.zeros(2, 5, 2))
     with pytest.raises(ShapeError, match="pts must have shape"):
         cams.undistort_points(torch.zeros(2, 5, 3))
+
+
+def test_undistort_planar_matches_opencv_golden():
+    cams = golden_cams()
+    pts = torch.tensor(GOLDEN["proj"])
+    x, y = cams.undistort_planar(pts[..., 0], pts[..., 1])
+    und = cams.normalized_to_pixels(torch.stack([x, y], -1))
+    torch.testing.assert_close(und, torch.tensor(GOLDEN["undist"]), atol=1e-7, rtol=0)  # cv2.undistortPoints
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), V=st.integers(1, 5), skew=st.floats(-5.0, 5.0), batch=st.booleans())
+def test_undistort_planar_equals_undistort_points(seed, V, skew, batch):
+    # the triangulators' planar fast path: the same values as the general, differentiable one (skewed K too,
+    # batched rigs, points out in the corners)
+    base = random_rig(seed, V=V)
+    K = base.K.clone()
+    K[:, 0, 1] = skew
+    cams = Cameras(K, base.R, base.t, base.dist, base.size)
+    pts = cams.project(random_points(seed, 40).expand(V, -1, 3))
+    if batch:
+        cams = cams.expand(3, V)
+        pts = pts.expand(3, V, 40, 2) + torch.linspace(-40, 40, 3, dtype=pts.dtype).view(3, 1, 1, 1)
+    x, y = cams.undistort_planar(pts[..., 0], pts[..., 1])
+    ref = cams.undistort_points(pts, normalized=True)
+    torch.testing.assert_close(torch.stack([x, y], -1), ref, atol=1e-12, rtol=0, equal_nan=True)

@@ -374,6 +374,51 @@ class Cameras:
             xd = undistort_normalized(xd, self.dist.unsqueeze(-2))
         return xd if normalized else self.normalized_to_pixels(xd)
 
+    def undistort_planar(self, u: Tensor, v: Tensor) -> tuple[Tensor, Tensor]:
+        """Planar, gradient-free form of ``undistort_points(normalized=True)`` for the triangulators' hot path.
+
+        Args:
+            u, v: (*, N) finite distorted pixel coordinates (the cameras' leading shape broadcast against ``*``).
+
+        Returns:
+            x, y: (*, N) undistorted normalised coordinates, the same values as ``undistort_points`` (NaN where the
+            inversion did not converge), without its interleaved (*, N, 2) copies. Where a gradient is needed (any
+            input requiring one) it is ``undistort_points`` itself.
+        """
+        if torch.is_grad_enabled() and any(a.requires_grad for a in (u, v, self.K, self.dist)):
+            xn = self.undistort_points(torch.stack([u, v], -1), normalized=True)
+            return xn[..., 0], xn[..., 1]
+        K = self.K
+        du, dv = u - K[..., 0, 2, None], v - K[..., 1, 2, None]
+        a, b, c, d = K[..., 0, 0, None], K[..., 0, 1, None], K[..., 1, 0, None], K[..., 1, 1, None]
+        if bool((K[..., 0, 1] == 0).all()) and bool((K[..., 1, 0] == 0).all()):
+            x, y = du / a, dv / d
+        else:
+            det = a * d - b * c  # K is validated non-singular
+            x, y = (d * du - b * dv) / det, (a * dv - c * du) / det
+        if not bool((self.dist != 0).any()):
+            return x, y
+        lead = torch.broadcast_shapes(x.shape[:-1], self.dist.shape[:-1])
+        N = x.shape[-1]
+        with torch.no_grad():
+            tu = x.expand(*lead, N).reshape(-1, N)
+            tv = y.expand(*lead, N).reshape(-1, N)
+            L = tu.shape[0]
+            coef = self.dist.to(tu.dtype).expand(*lead, 5).reshape(L, 1, 5)
+            xs, ys = torch.empty_like(tu), torch.empty_like(tv)
+            ok = torch.empty(tu.shape, dtype=torch.bool, device=tu.device)
+            cols = min(N, _BLOCK)
+            rows = max(1, _BLOCK // max(1, cols))
+            for r0 in range(0, L, rows):
+                for c0 in range(0, N, cols):
+                    rs, cs = slice(r0, r0 + rows), slice(c0, c0 + cols)
+                    bu, bv, bok = _undistort_block(tu[rs, cs].contiguous(), tv[rs, cs].contiguous(), coef[rs], 50, 1e-12)
+                    xs[rs, cs], ys[rs, cs], ok[rs, cs] = bu, bv, bok
+            if not bool(ok.all()):
+                nan = torch.full((), float("nan"), dtype=xs.dtype)
+                xs, ys = torch.where(ok, xs, nan), torch.where(ok, ys, nan)
+        return xs.reshape(*lead, N), ys.reshape(*lead, N)
+
     def reprojection_error(self, X: Tensor, pts: Tensor) -> Tensor:
         """(*, N) pixel distance between the projections of ``X``: (*, N, 3) and observed ``pts``: (*, N, 2)."""
         return (self.project(X) - pts).norm(dim=-1)

@@ -142,9 +142,8 @@ def _prepare(cams: Cameras, points: Tensor, weights: Tensor | None, checked: boo
     all_finite = bool(finite.all())
     if not all_finite:
         p64 = torch.where(finite.unsqueeze(-1), p64, torch.zeros((), dtype=torch.float64))
-    xn = cams64.undistort_points(p64, normalized=True)
+    x0, x1 = cams64.undistort_planar(p64[..., 0], p64[..., 1])  # (*, V, N) normalised
     A = _image_scale(cams64).unsqueeze(-3)  # (*, V, 1, 2, 2): rows in (conditioned) pixels of each view
-    x0, x1 = xn[..., 0], xn[..., 1]
     if bool((cams64.K[..., 0, 1] == 0).all()) and bool((cams64.K[..., 1, 0] == 0).all()):  # no skew: 2 passes
         xu, xv = A[..., 0, 0] * x0, A[..., 1, 1] * x1
     else:

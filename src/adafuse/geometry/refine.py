@@ -89,8 +89,11 @@ def _project_jac(cams: Cameras, X: Tensor):
     return u, v, Jrows, front
 
 
-def _cost_and_system(cams, X, ou, ov, w2, loss, d, alpha: float = 0.0, with_system: bool = True):
-    """Cost (*, N) and, with ``with_system``, the damped-system parts H (6 planar (*, N)) and g (3 planar).
+def _cost_and_system(cams, X, ou, ov, w2, loss, d, alpha: float = 0.0, with_system: bool = True,
+                     with_inside: bool = False):
+    """Cost (*, N) and, with ``with_system``, the damped-system parts H (6 planar (*, N)) and g (3 planar); with
+    ``with_inside`` also (*, N) bool: every used view inside the Huber loss's quadratic part (there the reweighted and
+    the full-curvature systems are the same).
 
     H is the Gauss-Newton matrix with the robust loss's second-order term along each view's residual (Triggs et
     al., "Bundle adjustment: a modern synthesis", 4.3): per view ``J^T (rho' I + 2 rho'' r r^T) J`` with the
@@ -121,6 +124,8 @@ def _cost_and_system(cams, X, ou, ov, w2, loss, d, alpha: float = 0.0, with_syst
         H = [h + c * Jr[i] * Jr[k] for h, (i, k) in zip(H, pairs)]
     H = [h.sum(-2) for h in H]
     g = [(om * Jr[i]).sum(-2) for i in range(3)]
+    if with_inside:
+        return cost, H, g, (s0 <= d * d).all(-2) if loss == "huber" else torch.zeros_like(cost, dtype=torch.bool)
     return cost, H, g
 
 
@@ -177,8 +182,9 @@ def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
 
     Each point leaves the computation once its step is below ``xtol`` in its last phase (IRLS, then full
     curvature, for robust losses), so later iterations only cost the points still moving (a block of thousands of
-    points otherwise runs every iteration for its slowest point). Same steps, decisions and result per point as
-    ``_refine_block`` would take for that point alone."""
+    points otherwise runs every iteration for its slowest point). A Huber point whose views are all inside the
+    quadratic part has the same system in both phases: it changes phase without a rebuild, and leaves at once when
+    its IRLS step was already below ``xtol``. Otherwise the same steps and decisions per point as ``_refine_block``."""
     n = X.shape[0]
     irls_n = iterations // 2 + 1 if loss != "squared" else 0
     X = X.clone()
@@ -187,17 +193,20 @@ def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
     irls_left = torch.full((n,), irls_n, dtype=torch.long, device=X.device)  # IRLS iterations a point may still take
     oa, va, wa = ou, ov, w2  # the observations of the points still moving
 
-    cost, H, g = _cost_and_system(cams64, X, oa, va, wa, loss, d, alpha=phase_irls.to(torch.float64))
+    cost, H, g, inside = _cost_and_system(cams64, X, oa, va, wa, loss, d, alpha=phase_irls.to(torch.float64),
+                                          with_inside=True)
     lam = torch.full_like(cost, 1e-3)
     for i in range(iterations):
         step = _solve3(H, g, lam)
         Xa = X[idx]
         Xn = Xa + step
-        irls_left[idx] -= phase_irls[idx].long()
+        irl = phase_irls[idx]
+        irls_left[idx] -= irl.long()
         # the candidate's system with the curvature of the next iteration: IRLS while the point has IRLS left
-        switch_now = phase_irls[idx] & (irls_left[idx] <= 0)
-        nxt = phase_irls[idx] & ~switch_now
-        cost_n, Hn, gn = _cost_and_system(cams64, Xn, oa, va, wa, loss, d, alpha=nxt.to(torch.float64))
+        switch_now = irl & (irls_left[idx] <= 0)
+        nxt = irl & ~switch_now
+        cost_n, Hn, gn, inside_n = _cost_and_system(cams64, Xn, oa, va, wa, loss, d, alpha=nxt.to(torch.float64),
+                                                    with_inside=True)
         better = cost_n <= cost
         Xa = torch.where(better.unsqueeze(-1), Xn, Xa)
         X[idx] = Xa
@@ -205,22 +214,25 @@ def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
         if i + 1 == iterations:
             break
         small = step.abs().amax(-1) <= xtol
-        done = small & ~phase_irls[idx]  # converged in its last phase: leaves
-        switch = phase_irls[idx] & (small | switch_now)  # IRLS over: rebuild the kept point's system, full curvature
+        inside = torch.where(better, inside_n, inside)
+        switch = irl & (small | switch_now)  # IRLS over: full curvature from here
+        done = small & (~irl | inside)  # converged in its last phase (or in a phase equal to it): leaves
+        rebuild = switch & ~inside & ~done  # the kept point's system again, with the full curvature
         H = [torch.where(better, hn, h) for hn, h in zip(Hn, H)]
         g = [torch.where(better, gn_, g_) for gn_, g_ in zip(gn, g)]
         lam = torch.where(better, lam * 0.2, lam * 10).clamp(1e-9, 1e9)
         if bool(switch.any()):
             phase_irls[idx[switch]] = False
-            c2, H2, g2 = _cost_and_system(cams64, X[idx[switch]], oa[:, switch], va[:, switch], wa[:, switch], loss,
-                                          d, alpha=0.0)
-            cost = cost.masked_scatter(switch, c2)
-            H = [h.masked_scatter(switch, h2) for h, h2 in zip(H, H2)]
-            g = [g_.masked_scatter(switch, g2_) for g_, g2_ in zip(g, g2)]
-            lam = torch.where(switch, torch.full_like(lam, 1e-3), lam)
+        if bool(rebuild.any()):
+            c2, H2, g2 = _cost_and_system(cams64, X[idx[rebuild]], oa[:, rebuild], va[:, rebuild], wa[:, rebuild],
+                                          loss, d, alpha=0.0)
+            cost = cost.masked_scatter(rebuild, c2)
+            H = [h.masked_scatter(rebuild, h2) for h, h2 in zip(H, H2)]
+            g = [g_.masked_scatter(rebuild, g2_) for g_, g2_ in zip(g, g2)]
+            lam = torch.where(rebuild, torch.full_like(lam, 1e-3), lam)
         if bool(done.any()):
             keep = ~done
-            idx, cost, lam = idx[keep], cost[keep], lam[keep]
+            idx, cost, lam, inside = idx[keep], cost[keep], lam[keep], inside[keep]
             oa, va, wa = oa[:, keep], va[:, keep], wa[:, keep]
             H = [h[keep] for h in H]
             g = [g_[keep] for g_ in g]

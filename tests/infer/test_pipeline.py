@@ -91,6 +91,9 @@ def test_filter_never_mixes_independent_poses(tmp_path, kind):
     np.testing.assert_allclose(res.joints, res.joints_raw, atol=1e-6)  # (nm: a 2-frame Kalman piece)
     line = [m for m in msgs if m.startswith(f"filter {kind}")]
     assert len(line) == 1 and "break(s)" in line[0] and "stay unfiltered" in line[0], msgs
+    info = res.summary["filter"]
+    assert info["type"] == kind and info["pieces"] == len(info["breaks"]) + 1 > 10
+    assert {b["reason"] for b in info["breaks"]} == {"jump"} and info["unfiltered_frames"] > 12
 
 
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):

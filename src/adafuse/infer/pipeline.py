@@ -445,8 +445,10 @@ def run_inference(
 
 
 def temporal_filter(points: np.ndarray, fps: float, fcfg: FilterConfig, frame_numbers: np.ndarray,
-                    say: Callable[[str], None]) -> np.ndarray:
-    """Gap filling and the configured smoother on each unbroken piece of (T, J, 3) ``points``; says where it broke."""
+                    say: Callable[[str], None]) -> tuple[np.ndarray, dict]:
+    """Gap filling and the configured smoother on each unbroken piece of (T, J, 3) ``points``; says where it broke.
+
+    Returns the filtered (T, J, 3) points and the summary's ``filter`` entry (pieces, breaks, unfiltered frames)."""
     pieces, breaks = segments(points, fps, fcfg.interp_max_gap, fcfg.max_speed_m_s, frame_numbers)
     need = min_frames(fcfg.type, fcfg.order)
     short = [(s, e) for s, e in pieces if e - s < need]
@@ -465,7 +467,9 @@ def temporal_filter(points: np.ndarray, fps: float, fcfg: FilterConfig, frame_nu
     params = {"butterworth": {"cutoff": fcfg.cutoff_hz, "order": fcfg.order},
               "one_euro": {"min_cutoff": fcfg.one_euro_min_cutoff_hz, "beta": fcfg.one_euro_beta},
               "kalman": {"accel": fcfg.kalman_accel_m_s2, "noise": fcfg.kalman_noise_m}}[fcfg.type]
-    return smooth(out, fps, fcfg.type, pieces, **params)
+    info = {"type": fcfg.type, "pieces": len(pieces), "unfiltered_frames": sum(e - s for s, e in short),
+            "breaks": [{"frame": int(frame_numbers[b.index]), "reason": b.reason, "detail": b.detail} for b in breaks]}
+    return smooth(out, fps, fcfg.type, pieces, **params), info
 
 
 def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list[str],
@@ -475,9 +479,9 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     skipped = int((~res.valid.any(-1)).sum())
     if skipped:
         say(f"{skipped} of {T} frames have no triangulated joint (fewer than 2 usable cameras)")
-    final = res.points
+    final, filter_info = res.points, None
     if cfg.filter.type != "none":
-        final = temporal_filter(res.points, run.fps, cfg.filter, np.asarray(run.frames), say)
+        final, filter_info = temporal_filter(res.points, run.fps, cfg.filter, np.asarray(run.frames), say)
     result = InferenceResult(
         joints=final, joints_raw=res.points.copy(), valid=res.valid, n_views=res.n_views, used=res.used,
         joints_2d=res.joints_2d, confidence=res.confidence, reprojection_error=res.reprojection_error,
@@ -491,6 +495,8 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     if note:
         say(note)
     result.summary = summarize(result, cfg.min_confidence)
+    if filter_info is not None:
+        result.summary["filter"] = filter_info
     return result
 
 

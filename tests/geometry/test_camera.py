@@ -151,3 +151,17 @@ def test_undistort_planar_equals_undistort_points(seed, V, skew, batch):
     x, y = cams.undistort_planar(pts[..., 0], pts[..., 1])
     ref = cams.undistort_points(pts, normalized=True)
     torch.testing.assert_close(torch.stack([x, y], -1), ref, atol=1e-12, rtol=0, equal_nan=True)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.lists(st.integers(1, 4), max_size=4), min_size=1, max_size=4))
+def test_broadcast_shapes_follows_torch(shapes):
+    from adafuse.geometry.camera import broadcast_shapes
+
+    try:
+        expected = torch.broadcast_tensors(*(torch.empty(s) for s in shapes))[0].shape
+    except RuntimeError:
+        with pytest.raises(ShapeError):
+            broadcast_shapes(*shapes)
+    else:
+        assert broadcast_shapes(*shapes) == expected

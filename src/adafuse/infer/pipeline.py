@@ -8,15 +8,17 @@ each:
 2. persons (``adafuse.infer.persons``): one person per view and frame: the keypoints' detections (checked
    against the other views), or boxes from the person detector / the previous 3D pose for the image backbone;
 3. heatmaps: every input is a backbone (``Backbone.from_frames``): ``KeypointHeatmaps`` renders 2D detections
-   as Gaussians (peak = confidence), BlazePose runs on the images; one frame loop for all of them;
+   as Gaussians (peak = confidence), an image backbone (``InferConfig.backbone``: BlazePose by default, the
+   shipped SimpleBaseline, an imported checkpoint or an ONNX model, ``adafuse.models.registry``) runs on the
+   images; one frame loop for all of them;
 4. the reconstruction engine (``adafuse.engine.reconstruct``): fusion, 2D joints back to the image, view
    weights, triangulation: the same code ``adafuse evaluate`` measures;
 5. optional gap interpolation and temporal filter (``adafuse.infer.filter``); summary and outputs
    (``adafuse.infer.outputs``): ``joints3d.json``, ``joints3d.npz``, ``joints3d.trc`` (OpenSim, Y-up),
    ``joints3d.c3d``, ``summary.json``, ``overlays/``, ``plot3d.png``.
 
-Every keypoint of the input's skeleton is reconstructed (``InferConfig.joints = "input"``) and named as the
-skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
+Every keypoint of the input's skeleton (the keypoint files' or the image backbone's) is reconstructed
+(``InferConfig.joints = "input"``) and named as the skeleton names it; ``joints = "occlusion_person"`` maps them to the paper's 15 joints first. A camera or frame
 that cannot be used (no person, no file, a reading error) is reported once in a message and the run goes on.
 """
 
@@ -25,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -138,6 +141,8 @@ class Run:
     joint_names: tuple[str, ...]
     seq: KeypointSequence | None
     reader: FrameReader | None
+    backbone: Backbone | None = None
+    detector: Any = None
 
 
 def _in_range(frames: Sequence[int], rng: tuple[int, int] | None) -> list[int]:
@@ -164,6 +169,7 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     calib_names = list(cams_all.names) or [f"cam{v + 1:02d}" for v in range(len(cams_all))]
     reader = FrameReader(inputs.videos, inputs.images) if (inputs.videos or inputs.images is not None) else None
     seq = None
+    backbone: Backbone | None = None
     explicit = inputs.cameras or None
     if inputs.keypoints:
         notes: list[str] = []
@@ -179,6 +185,9 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         say(f"keypoints ({seq.skeleton}, {len(seq.frames)} frames) matched to cameras {how}: "
             + _pairs(shown, idx, calib_names))
         frames = seq.frames
+        for key in ("backbone", "detector"):
+            if getattr(cfg, key) != getattr(InferConfig, key):
+                say(f"{key} {getattr(cfg, key)} is not used: the 2D keypoints given are the input")
         if cfg.joints == "occlusion_person":
             joint_names = OCCLUSION_PERSON
         else:
@@ -190,8 +199,6 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
         if reader.length is None:
             raise AdafuseError("cannot tell the number of frames of the videos")
         frames = list(range(reader.length))
-        # the image backbone's own skeleton: BlazePose's 33 landmarks
-        joint_names = OCCLUSION_PERSON if cfg.joints == "occlusion_person" else kpio.skeleton_names("BLAZEPOSE")
     if reader is not None and seq is not None:
         ridx, _ = match_cameras(calib_names, reader.names, None)
         if ridx != idx:
@@ -210,8 +217,14 @@ def open_sources(inputs: InferenceInputs, cfg: InferConfig, say: Callable[[str],
     if not sel:
         raise AdafuseError(f"no frames to process: frame range {cfg.frames} holds none of the input's frames "
                            f"{frames[0]}..{frames[-1]}" if frames else "no frames to process")
+    detector = None
+    if seq is None:
+        backbone = _load_backbone(cfg)  # before any frame: a bad model is a one-line error now
+        joint_names = backbone.joint_names
+        say(f"backbone {cfg.backbone}: {len(joint_names)} joints ({', '.join(joint_names)})")
+        detector = _load_detector(cfg)
     return Run(cams_all[torch.tensor(idx)], names, [frames[i] for i in sel], sel, fps, tuple(joint_names), seq,
-               reader)
+               reader, backbone, detector)
 
 
 # ---- stages 2-4: persons, heatmaps, engine, for batches of frames ------------------------------------------------------
@@ -297,51 +310,83 @@ def keypoint_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, wa
 
 def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn: Callable, say: Callable,
                  bar: Any) -> None:
-    """Video / image mode, frame by frame: person boxes (detector, then the previous 3D pose) -> backbone -> engine."""
+    """Video / image mode, frame by frame: person boxes (detector, then the 3D pose) -> backbone -> engine.
+
+    Three stages overlap on two threads: the next frame is decoded while this one's backbone runs, and frame t's
+    engine call runs while frame t + 1's backbone runs, so frame t + 1's boxes come from the pose of frame t - 1
+    (or, when that frame has none, of frame t: the output never depends on the threads' timing).
+    """
     reader = run.reader
     assert reader is not None
     V, J = len(run.names), len(run.joint_names)
-    backbone = _load_backbone(run.joint_names)
-    detector = None
+    backbone = run.backbone
+    assert backbone is not None
+    detector = run.detector
     prev_pose: torch.Tensor | None = None
     sizes = run.cams.size.round().long().tolist()
     full = torch.cat([torch.zeros_like(run.cams.size), run.cams.size], -1).float()
-    for t, i in enumerate(run.indices):
-        imgs = reader.read(i)
-        ok_views = [im is not None for im in imgs]
-        for v, im in enumerate(imgs):
-            if im is None:
-                warn(v, "no readable image", t)
-            elif [im.shape[1], im.shape[0]] != sizes[v]:
-                warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
-                        f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
-        bar.update(1)
-        if sum(ok_views) < 2:
-            say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
-            continue
-        batch = _stack_images(imgs)
-        box = None
-        redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
-        if not redetect:
-            box = persons.boxes_from_projection(run.cams, prev_pose)
-            redetect = int(torch.isfinite(box).all(-1).sum()) < 2
-        if redetect:
-            detector = detector or _load_detector()
-            box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
-        have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
-        for v in range(V):
-            if not bool(have[v]):
-                warn(v, "no person found", t)
-        if int(have.sum()) < 2:
-            say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
-            prev_pose = None
-            continue
-        box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
-        hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
-        hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
-        res.store(t, t + 1, engine(run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
-        pose = torch.from_numpy(res.points[t])
-        prev_pose = pose if int(np.isfinite(res.points[t]).all(-1).sum()) >= J // 2 else None
+    pending: tuple[int, Future] | None = None
+
+    def collect() -> torch.Tensor | None:
+        """Store the pending engine call's result; the pose for later boxes (None if too few joints)."""
+        nonlocal pending
+        if pending is None:
+            return prev_pose
+        t_done, fut = pending
+        pending = None
+        res.store(t_done, t_done + 1, fut.result())
+        ok = int(np.isfinite(res.points[t_done]).all(-1).sum()) >= J // 2
+        return torch.from_numpy(res.points[t_done]) if ok else None
+
+    with ThreadPoolExecutor(1) as reading, ThreadPoolExecutor(1) as engines:
+        ahead = reading.submit(_read_stacked, reader, run.indices[0]) if run.indices else None
+        for t in range(len(run.indices)):
+            imgs, batch = ahead.result()
+            if t + 1 < len(run.indices):
+                ahead = reading.submit(_read_stacked, reader, run.indices[t + 1])
+            ok_views = [im is not None for im in imgs]
+            for v, im in enumerate(imgs):
+                if im is None:
+                    warn(v, "no readable image", t)
+                elif [im.shape[1], im.shape[0]] != sizes[v]:
+                    warn(v, f"images are {im.shape[1]}x{im.shape[0]} but the calibration says "
+                            f"{sizes[v][0]}x{sizes[v][1]}; the calibration is used as it is", t, left_out=False)
+            bar.update(1)
+            if sum(ok_views) < 2:
+                say(f"frame {run.frames[t]}: fewer than 2 readable images; skipped")
+                prev_pose = collect()
+                continue
+            if prev_pose is None:  # no pose two frames back: wait for the last frame's rather than detect
+                prev_pose = collect()
+            box = None
+            redetect = prev_pose is None or bool(cfg.detector_every and t % cfg.detector_every == 0)
+            if not redetect:
+                box = persons.boxes_from_projection(run.cams, prev_pose)
+                redetect = int(torch.isfinite(box).all(-1).sum()) < 2
+            if redetect:
+                assert detector is not None
+                box = persons.detect_boxes(detector, run.cams, batch[0], ok_views, cfg.association_max_px)
+            have = torch.isfinite(box).all(-1) & torch.tensor(ok_views)
+            for v in range(V):
+                if not bool(have[v]):
+                    warn(v, "no person found", t)
+            if int(have.sum()) < 2:
+                say(f"frame {run.frames[t]}: a person is found in fewer than 2 cameras; skipped")
+                collect()
+                prev_pose = None
+                continue
+            box = torch.where(have.unsqueeze(-1), box.float(), full).unsqueeze(0)
+            hout = backbone.from_frames(Frames(box, images=torch.from_numpy(batch)))
+            hm = hout.heatmaps * have.view(1, V, 1, 1, 1).to(hout.heatmaps.dtype)
+            prev_pose = collect()  # frame t - 1's engine call ran beside this backbone call
+            pending = (t, engines.submit(engine, run.cams, hm, hout.affine.float(), have.unsqueeze(0)))
+        collect()
+
+
+def _read_stacked(reader: Any, index: int) -> tuple[list[np.ndarray | None], np.ndarray | None]:
+    """One frame of every camera and their (1, V, H, W, 3) stack (None when no image could be read)."""
+    imgs = reader.read(index)
+    return imgs, (_stack_images(imgs) if any(im is not None for im in imgs) else None)
 
 
 def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
@@ -355,20 +400,19 @@ def _stack_images(imgs: Sequence[np.ndarray | None]) -> np.ndarray:
     return batch
 
 
-def _load_backbone(joint_names: Sequence[str]) -> Backbone:
-    from adafuse.models.pretrained import (
-        BlazePose,  # the TFLite runtime is an optional dependency
-    )
+def _load_backbone(cfg: InferConfig) -> Backbone:
+    """``cfg.backbone`` with the model's own skeleton (``joints = "input"``) or mapped to ours."""
+    from adafuse.models.registry import load_backbone  # runtimes (TFLite, onnxruntime) are optional dependencies
 
-    return BlazePose(joint_names=joint_names)
+    joints = None if cfg.joints == "input" else OCCLUSION_PERSON
+    return load_backbone(cfg.backbone, joints, num_threads=max(torch.get_num_threads(), 1))
 
 
-def _load_detector():
-    from adafuse.models.detector import (
-        PersonDetector,  # the TFLite runtime is an optional dependency
-    )
+def _load_detector(cfg: InferConfig):
+    """``cfg.detector``: BlazePose's person detector or a YOLOX / RTMDet ONNX (``adafuse.models.detector``)."""
+    from adafuse.models.detector import load_detector  # TFLite / onnxruntime are optional dependencies
 
-    return PersonDetector()
+    return load_detector(cfg.detector, num_threads=max(torch.get_num_threads(), 1))
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -510,7 +554,7 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
             changes[flag] = True
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
-                "joints"):
+                "joints", "backbone", "detector"):
         val = getattr(args, key, None)
         if val is not None:
             changes[key] = val

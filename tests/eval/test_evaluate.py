@@ -1,5 +1,6 @@
 import json
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -146,3 +147,13 @@ def test_cli_end_to_end_with_pseudo_backbone(tmp_path, cache):
     text = (tmp_path / "out" / "report.md").read_text()
     assert "pseudo-backbone" in text
     assert (tmp_path / "out" / "camera_sweep.png").exists()
+
+
+def test_threshold_selection_and_methods_run_with_swaps_and_refine(cache, net):
+    # the RANSAC threshold sweep used the engine without the joint names: --swaps stopped evaluate with an error
+    cfg = EvalConfig(batch_size=4, swaps=True, refine=True, ransac_select_frames=4, ransac_grid_px=(8.0, 20.0))
+    sel = E.select_ransac_threshold(cache, default_fusion_config(), cfg, progress=False)
+    assert sel["threshold_px"] in (8.0, 20.0) and len(sel["mpjpe_mm"]) == 2
+    accs = E.evaluate_methods(cache, default_fusion_config(), net, replace(cfg, ransac_threshold_px=sel["threshold_px"]),
+                              ["ransac", "adafuse+ransac"], progress=False)
+    assert all(a.summary()["mpjpe_mm"] < 200 for a in accs.values())

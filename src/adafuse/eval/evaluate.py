@@ -256,7 +256,7 @@ def select_ransac_threshold(cache: FrameCache, fusion_config: Any, cfg: EvalConf
         for acc, thr in zip(accs, cfg.ransac_grid_px):  # NoFuse once, RANSAC at every threshold
             ecfg = replace(engine_config(cfg), ransac_threshold_px=thr)
             acc.add(batch, reconstruct_methods(["ransac"], batch.heatmaps, batch.affine, batch.cameras, fusion_config,
-                                               None, ecfg, fused=fused)["ransac"])
+                                               None, ecfg, fused=fused, joint_names=OCCLUSION_PERSON)["ransac"])
     scores = [a.summary()["mpjpe_mm"] for a in accs]
     finite = [(s, t) for s, t in zip(scores, cfg.ransac_grid_px) if s is not None]
     best = min(finite)[1] if finite else cfg.ransac_grid_px[0]

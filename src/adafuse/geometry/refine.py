@@ -184,32 +184,31 @@ def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
     curvature, for robust losses), so later iterations only cost the points still moving (a block of thousands of
     points otherwise runs every iteration for its slowest point). A Huber point whose views are all inside the
     quadratic part has the same system in both phases: it changes phase without a rebuild, and leaves at once when
-    its IRLS step was already below ``xtol``. Otherwise the same steps and decisions per point as ``_refine_block``."""
+    its IRLS step was already below ``xtol``. Otherwise the same steps and decisions per point as ``_refine_block``.
+    The state of the moving points is kept compacted (``*a`` tensors, ``idx`` their places in ``X``)."""
     n = X.shape[0]
     irls_n = iterations // 2 + 1 if loss != "squared" else 0
     X = X.clone()
     idx = torch.arange(n, device=X.device)  # the points still moving
-    phase_irls = torch.full((n,), irls_n > 0, dtype=torch.bool, device=X.device)
-    irls_left = torch.full((n,), irls_n, dtype=torch.long, device=X.device)  # IRLS iterations a point may still take
+    Xa = X
+    irl = torch.full((n,), irls_n > 0, dtype=torch.bool, device=X.device)  # in the IRLS phase
+    left = torch.full((n,), irls_n, dtype=torch.long, device=X.device)  # IRLS iterations a point may still take
     oa, va, wa = ou, ov, w2  # the observations of the points still moving
 
-    cost, H, g, inside = _cost_and_system(cams64, X, oa, va, wa, loss, d, alpha=phase_irls.to(torch.float64),
+    cost, H, g, inside = _cost_and_system(cams64, Xa, oa, va, wa, loss, d, alpha=irl.to(torch.float64),
                                           with_inside=True)
     lam = torch.full_like(cost, 1e-3)
     for i in range(iterations):
         step = _solve3(H, g, lam)
-        Xa = X[idx]
         Xn = Xa + step
-        irl = phase_irls[idx]
-        irls_left[idx] -= irl.long()
+        left = left - irl.long()
         # the candidate's system with the curvature of the next iteration: IRLS while the point has IRLS left
-        switch_now = irl & (irls_left[idx] <= 0)
+        switch_now = irl & (left <= 0)
         nxt = irl & ~switch_now
         cost_n, Hn, gn, inside_n = _cost_and_system(cams64, Xn, oa, va, wa, loss, d, alpha=nxt.to(torch.float64),
                                                     with_inside=True)
         better = cost_n <= cost
         Xa = torch.where(better.unsqueeze(-1), Xn, Xa)
-        X[idx] = Xa
         cost = torch.where(better, cost_n, cost)
         if i + 1 == iterations:
             break
@@ -221,23 +220,24 @@ def _refine_active(cams64, ou, ov, w2, X, loss, d, iterations, xtol):
         H = [torch.where(better, hn, h) for hn, h in zip(Hn, H)]
         g = [torch.where(better, gn_, g_) for gn_, g_ in zip(gn, g)]
         lam = torch.where(better, lam * 0.2, lam * 10).clamp(1e-9, 1e9)
-        if bool(switch.any()):
-            phase_irls[idx[switch]] = False
+        irl = irl & ~switch
         if bool(rebuild.any()):
-            c2, H2, g2 = _cost_and_system(cams64, X[idx[rebuild]], oa[:, rebuild], va[:, rebuild], wa[:, rebuild],
-                                          loss, d, alpha=0.0)
+            c2, H2, g2 = _cost_and_system(cams64, Xa[rebuild], oa[:, rebuild], va[:, rebuild], wa[:, rebuild], loss,
+                                          d, alpha=0.0)
             cost = cost.masked_scatter(rebuild, c2)
             H = [h.masked_scatter(rebuild, h2) for h, h2 in zip(H, H2)]
             g = [g_.masked_scatter(rebuild, g2_) for g_, g2_ in zip(g, g2)]
             lam = torch.where(rebuild, torch.full_like(lam, 1e-3), lam)
         if bool(done.any()):
+            X[idx[done]] = Xa[done]
             keep = ~done
-            idx, cost, lam, inside = idx[keep], cost[keep], lam[keep], inside[keep]
+            idx, Xa, cost, lam, inside, irl, left = (a[keep] for a in (idx, Xa, cost, lam, inside, irl, left))
             oa, va, wa = oa[:, keep], va[:, keep], wa[:, keep]
             H = [h[keep] for h in H]
             g = [g_[keep] for g_ in g]
             if idx.numel() == 0:
-                break
+                return X
+    X[idx] = Xa
     return X
 
 

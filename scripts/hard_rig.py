@@ -16,8 +16,11 @@ the engine (``adafuse.engine.reconstruct_methods``) with the shipped weight net 
 Reported: MPJPE (mm, over the joints each method triangulates) and the share of joints triangulated, for every
 engine method plain, with ``--refine`` (Huber), with ``--swaps`` and with both; the oracle DLT (the clean
 detections of the joints that were not corrupted, confidence weights: what a perfect outlier rejection gets) and the
-pixel-space optimum on those clean views (the oracle refined with a squared loss). Writes ``results.json`` under
-``--out`` and the markdown report to ``--report``.
+pixel-space optimum on those clean views (the oracle refined with a squared loss); RANSAC on the detections
+themselves; the error by the number of uncorrupted views of a joint; the 2D error of the fused joints on uncorrupted
+and on wrong views; the engine's refinement on clean detections against scipy.optimize.least_squares' optimum; the
+issue's goals, measured. Writes ``results.json`` under ``--out``, the markdown report to ``--report`` and the same
+JSON beside it (``docs/hard-rig.json``).
 """
 
 from __future__ import annotations

@@ -124,7 +124,7 @@ def test_string_in_a_float_field_is_refused_from_a_file(tmp_path):
     (InferConfig, "fps = -30\n", "InferConfig.fps must be > 0"),
     (InferConfig, "min_confidence = 1.5\n", "min_confidence must be <= 1"),
     (InferConfig, "frames = [10, 2]\n", "first <= last"),
-    (InferConfig, '[filter]\ntype = "kalman"\n', "FilterConfig.type must be one of"),
+    (InferConfig, '[filter]\ntype = "median"\n', "FilterConfig.type must be one of"),
     (InferConfig, "[filter]\ncutoff_hz = -6\n", "FilterConfig.cutoff_hz must be > 0"),
     (FusionTrainConfig, "min_visible_views = 0\n", "min_visible_views must be >= 1"),
     (FusionTrainConfig, "lr = 0\n", "lr must be > 0"),

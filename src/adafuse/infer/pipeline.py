@@ -44,16 +44,24 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import (JOINT_SETS, METHODS, PERSON_RULES, PERSON_SELECTIONS, InferConfig, check_device,
-                                  check_filter)
+from adafuse.config.infer import (
+    JOINT_SETS,
+    METHODS,
+    PERSON_RULES,
+    PERSON_SELECTIONS,
+    FilterConfig,
+    InferConfig,
+    check_device,
+    check_filter,
+)
 from adafuse.data.joints import OCCLUSION_PERSON
-from adafuse.engine import Reconstruction, reconstruct
+from adafuse.engine import Reconstruction, get_method, reconstruct
 from adafuse.errors import AdafuseError
 from adafuse.fusion.weightnet import load_weight_net as _load_net
 from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
-from adafuse.infer.filter import butterworth, interpolate_gaps
+from adafuse.infer.filter import SMOOTHERS, interpolate_gaps, min_frames, segments, smooth
 from adafuse.infer.outputs import InferenceResult, opensim_note, summarize, write_outputs
 from adafuse.infer.sources import (
     FrameReader,
@@ -88,8 +96,8 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"triangulation_weights must be confidence or usable, got {cfg.triangulation_weights!r}")
     if cfg.world_up not in ("z", "y"):
         raise AdafuseError(f"world_up must be 'z' or 'y', got {cfg.world_up!r}")
-    if cfg.filter.type not in ("none", "butterworth"):
-        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
+    if cfg.filter.type not in ("none", *SMOOTHERS):
+        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use one of {['none', *SMOOTHERS]}")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
     pc = cfg.people
@@ -116,12 +124,12 @@ def load_weight_net(path: str | Path | None, device: str = "cpu") -> tuple[Any, 
 
 
 def _resolve_method(cfg: InferConfig, say: Callable[[str], None]) -> tuple[str, Any]:
-    if cfg.method in ("auto", "adafuse"):
+    if cfg.method == "auto" or get_method(cfg.method).fusion == "adafuse":
         loaded = load_weight_net(cfg.weights, cfg.device)
         if loaded is not None:
-            return "adafuse", loaded
-        if cfg.method == "adafuse":
-            raise AdafuseError("method adafuse needs the fusion weight network, which is not available here "
+            return ("adafuse" if cfg.method == "auto" else cfg.method), loaded
+        if cfg.method != "auto":
+            raise AdafuseError(f"method {cfg.method} needs the fusion weight network, which is not available here "
                                "(give --weights CKPT, or use --method scorefuse)")
         say("no AdaFuse weight network available: using ScoreFuse (no training needed)")
         return "scorefuse", None
@@ -275,14 +283,23 @@ class Engine:
         self.method = method
         self.net = weight_net[0] if weight_net is not None else None
         self.fusion = _fusion_config(cfg, weight_net)
-        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed)
+        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed, refine=cfg.refine,
+                                   swaps=cfg.swaps)
         self.device = torch.device(cfg.device)
+        self.joint_names: tuple[str, ...] | None = None
+        self.swapped = 0  # joints whose left/right labels were exchanged (EngineConfig.swaps)
+        self.swap_tested = 0  # detected joints of views the swap test saw
 
     def __call__(self, cams: Cameras, heatmaps: torch.Tensor, affine: torch.Tensor, view_mask: torch.Tensor,
                  detections: torch.Tensor | None = None) -> Reconstruction:
         d = self.device
-        return reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
-                           self.config, view_mask.to(d), None if detections is None else detections.to(d))
+        rec = reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
+                          self.config, view_mask.to(d), None if detections is None else detections.to(d),
+                          joint_names=self.joint_names)
+        if rec.swapped is not None:
+            self.swapped += int(rec.swapped.sum())
+            self.swap_tested += int(rec.usable.sum())
+        return rec
 
 
 def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, say: Callable, bar: Any
@@ -494,6 +511,7 @@ def run_inference(
                            "reconstruct one person so far")
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
+    engine.joint_names = tuple(run.joint_names)
     # --out: not inside an input, writable, no stale outputs of an earlier run (adafuse.io.outputs), before the work
     sources = [*inputs.keypoints, *inputs.videos, *([inputs.images] if inputs.images is not None else []),
                inputs.calib]
@@ -523,6 +541,10 @@ def run_inference(
         result = finish_people(run, many, plan, cfg, method, messages, say)
     else:
         result = finish(run, res, cfg, method, messages, say)
+    if cfg.swaps:
+        result.summary["left_right_swaps"] = {"joints_swapped": engine.swapped, "joints_tested": engine.swap_tested,
+                                              "fraction": engine.swapped / max(1, engine.swap_tested)}
+        say(f"left/right swaps undone on {engine.swapped} of {engine.swap_tested} detected joints")
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
@@ -535,6 +557,34 @@ def run_inference(
     if run.reader is not None:
         run.reader.close()
     return result
+
+
+def temporal_filter(points: np.ndarray, fps: float, fcfg: FilterConfig, frame_numbers: np.ndarray,
+                    say: Callable[[str], None]) -> tuple[np.ndarray, dict]:
+    """Gap filling and the configured smoother on each unbroken piece of (T, J, 3) ``points``; says where it broke.
+
+    Returns the filtered (T, J, 3) points and the summary's ``filter`` entry (pieces, breaks, unfiltered frames)."""
+    pieces, breaks = segments(points, fps, fcfg.interp_max_gap, fcfg.max_speed_m_s, frame_numbers)
+    need = min_frames(fcfg.type, fcfg.order)
+    short = [(s, e) for s, e in pieces if e - s < need]
+    left = (f"{len(short)} of {len(pieces)} piece(s) ({sum(e - s for s, e in short)} frames) are shorter than "
+            f"{need} frames and stay unfiltered" if short else "")
+    if breaks:
+        where = "; ".join(f"frame {int(frame_numbers[b.index])}: {b.detail}" for b in breaks[:3])
+        more = f" (and {len(breaks) - 3} more)" if len(breaks) > 3 else ""
+        left = f"; {left}" if left else ""
+        say(f"filter {fcfg.type}: not applied across {len(breaks)} break(s) in the sequence: {where}{more}{left}")
+    elif short:
+        say(f"filter {fcfg.type}: {left}")
+    out = points.astype(np.float64).copy()
+    for s, e in pieces:
+        out[s:e] = interpolate_gaps(points[s:e], fcfg.interp_max_gap, fcfg.interp_kind)
+    params = {"butterworth": {"cutoff": fcfg.cutoff_hz, "order": fcfg.order},
+              "one_euro": {"min_cutoff": fcfg.one_euro_min_cutoff_hz, "beta": fcfg.one_euro_beta},
+              "kalman": {"accel": fcfg.kalman_accel_m_s2, "noise": fcfg.kalman_noise_m}}[fcfg.type]
+    info = {"type": fcfg.type, "pieces": len(pieces), "unfiltered_frames": sum(e - s for s, e in short),
+            "breaks": [{"frame": int(frame_numbers[b.index]), "reason": b.reason, "detail": b.detail} for b in breaks]}
+    return smooth(out, fps, fcfg.type, pieces, **params), info
 
 
 def use_people_path(run: Run, cfg: InferConfig) -> bool:
@@ -579,10 +629,9 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     skipped = int((~res.valid.any(-1)).sum())
     if skipped:
         say(f"{skipped} of {T} frames have no triangulated joint (fewer than 2 usable cameras)")
-    final = res.points
-    if cfg.filter.type == "butterworth":
-        final = interpolate_gaps(res.points, cfg.filter.interp_max_gap, cfg.filter.interp_kind)
-        final = butterworth(final, run.fps, cfg.filter.cutoff_hz, cfg.filter.order)
+    final, filter_info = res.points, None
+    if cfg.filter.type != "none":
+        final, filter_info = temporal_filter(res.points, run.fps, cfg.filter, np.asarray(run.frames), say)
     result = InferenceResult(
         joints=final, joints_raw=res.points.copy(), valid=res.valid, n_views=res.n_views, used=res.used,
         joints_2d=res.joints_2d, confidence=res.confidence, reprojection_error=res.reprojection_error,
@@ -596,6 +645,8 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     if note:
         say(note)
     result.summary = summarize(result, cfg.min_confidence)
+    if filter_info is not None:
+        result.summary["filter"] = filter_info
     return result
 
 
@@ -604,6 +655,9 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
     arguments (a config file first, then flags; every value range-checked by ``InferConfig``)."""
     cfg = load_config(args.config, InferConfig) if getattr(args, "config", None) else InferConfig()
     changes: dict[str, Any] = {}
+    for flag in ("refine", "swaps"):
+        if getattr(args, flag, False):
+            changes[flag] = True
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
                 "joints", "backbone", "detector"):
@@ -625,6 +679,8 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
         fchanges["cutoff_hz"] = args.cutoff
     if getattr(args, "interp_gap", None) is not None:
         fchanges["interp_max_gap"] = args.interp_gap
+    if getattr(args, "max_speed", None) is not None:
+        fchanges["max_speed_m_s"] = args.max_speed
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
     pchanges: dict[str, Any] = {}

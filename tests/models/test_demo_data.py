@@ -16,6 +16,10 @@ def fake_wheel(path, requirement):
                 zf.writestr(f"Pose2Sim/S01_Demo_SingleTrial/pose/{c}_json/del_000000_0.json", "")
             zf.writestr("Pose2Sim/S01_Demo_SingleTrial/calibration/Calib.qca.txt", "<calibration/>")
             zf.writestr("Pose2Sim/S01_Demo_SingleTrial/Config.toml", "not wanted")
+            trial = "Pose2Sim/S00_Demo_BatchSession/S00_P01_MultiParticipants/S00_P01_T02_Participants1-2"
+            for c in demo_data.CAMERAS:
+                zf.writestr(f"{trial}/pose/{c}_json/{c}.0000.json", '{"people": [{"pose_keypoints_2d": []}]}')
+            zf.writestr("Pose2Sim/S00_Demo_BatchSession/S00_Calibration/Calib.qca.txt", "<multi/>")
         elif requirement == "pose2sim==0.10.49":
             for c in demo_data.CAMERAS:
                 zf.writestr(f"Pose2Sim/Demo_SinglePerson/videos/{c}.mp4", b"video")
@@ -41,7 +45,9 @@ def test_fetch_layout_and_resume(tmp_path, monkeypatch):
     assert all(v.read_bytes() == b"video" for v in p["videos"])
     assert p["reference"].read_text() == "trc"
     assert not (root / "Config.toml").exists() and (root / "SOURCE.txt").is_file()
-    assert len(calls) == 3
+    assert p["multiperson_calib"].read_text() == "<multi/>"
+    assert sorted(f.name for f in (p["multiperson_pose"] / "cam02_json").iterdir()) == ["cam02.0000.json"]
+    assert len(calls) == 3 and len(set(calls)) == 3  # one download per wheel, though two parts share one
     demo_data.fetch_pose2sim_demo(tmp_path, log=lambda m: None)  # everything present: nothing downloaded
     assert len(calls) == 3
     assert [f for f in root.iterdir() if f.name.startswith(".fetch-")] == []

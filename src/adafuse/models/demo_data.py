@@ -135,17 +135,19 @@ def fetch_pose2sim_demo(cache_dir: str | Path | None = None, parts: Sequence[str
         raise AdafuseError(f"unknown demo part(s) {unknown}; known: {list(PARTS)}")
     root.mkdir(parents=True, exist_ok=True)
     sources = []
-    for part in parts:
-        requirement, members = PARTS[part]
-        sources.append(f"{part}: pip download {requirement} --no-deps; " + ", ".join(
-            f"{k} -> {v}" for k, v in members.items()))
-        if _present(root, part) and not force:
-            continue
-        say(f"fetching the Pose2Sim demo ({part}): pip download {requirement} --no-deps")
-        with tempfile.TemporaryDirectory(prefix=".fetch-", dir=root) as tmp:
-            tmp = Path(tmp)
-            wheel = _download(requirement, tmp / "wheel")
-            stage = tmp / "stage"
+    with tempfile.TemporaryDirectory(prefix=".fetch-", dir=root) as tmp:
+        wheels: dict[str, Path] = {}  # one download per wheel (two parts come from pose2sim 0.8.4)
+        for i, part in enumerate(parts):
+            requirement, members = PARTS[part]
+            sources.append(f"{part}: pip download {requirement} --no-deps; " + ", ".join(
+                f"{k} -> {v}" for k, v in members.items()))
+            if _present(root, part) and not force:
+                continue
+            if requirement not in wheels:
+                say(f"fetching the Pose2Sim demo ({part}): pip download {requirement} --no-deps")
+                wheels[requirement] = _download(requirement, Path(tmp) / f"wheel-{len(wheels)}")
+            wheel = wheels[requirement]
+            stage = Path(tmp) / f"stage-{i}"
             n = _extract(wheel, members, stage)
             if n == 0:
                 raise AdafuseError(f"{wheel.name} holds none of {list(members)}; not installed")

@@ -58,6 +58,7 @@ from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.engine import Reconstruction, get_method, reconstruct
 from adafuse.errors import AdafuseError
 from adafuse.fusion.weightnet import load_weight_net as _load_net
+from adafuse.fusion.softargmax import soft_argmax, to_image
 from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
@@ -77,6 +78,7 @@ from adafuse.io.export import write_json
 from adafuse.io.matching import parse_camera_mapping
 from adafuse.io.outputs import prepare_output_dir
 from adafuse.models.base import Backbone, Frames
+from adafuse.models.detector import box_iou
 from adafuse.models.keypoints import KeypointHeatmaps
 
 __all__ = ["InferenceInputs", "InferenceResult", "run_inference", "config_from_args", "load_weight_net"]
@@ -331,7 +333,8 @@ def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, 
         b = e - s
         flat = raw.reshape(b * P, *raw.shape[2:])
         box, have = persons.detection_boxes(flat, sizes)
-        dets = kpio.map_to_joints(flat, seq.skeleton) if cfg.joints == "occlusion_person" else flat
+        mapped = cfg.joints == "occlusion_person" and seq.skeleton != "backbone"  # a backbone's are mapped already
+        dets = kpio.map_to_joints(flat, seq.skeleton) if mapped else flat
         kp = torch.from_numpy(dets).float()
         hout = backbone.from_frames(Frames(box, keypoints=kp))
         r = engine(run.cams, hout.heatmaps, hout.affine, have, kp[..., :2].double())
@@ -445,6 +448,79 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
         collect()
 
 
+def video_candidates(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, progress: bool) -> KeypointSequence:
+    """Video / image mode, several people: every person the detector finds in each view -> the backbone on its
+    box -> 2D joints (the fused decoding's soft-argmax) with their heatmap maxima as confidences. These are the
+    candidates of keypoints mode, so association, tracking, selection and per-person fusion run as they do there
+    (each person's fusion on heatmaps rendered from its own 2D joints: other people's never reach it).
+
+    Returns:
+        ``KeypointSequence`` over the reader's frames up to the last of ``run.indices`` (the others hold no
+        candidate), skeleton
+        ``"backbone"`` (the joints are already ``run.joint_names``).
+    """
+    reader, backbone, detector = run.reader, run.backbone, run.detector
+    assert reader is not None and backbone is not None and detector is not None
+    V, J = len(run.names), len(run.joint_names)
+    fz = engine.fusion
+    none = np.zeros((0, J, 3))
+    n = max(run.indices) + 1 if run.indices else 0  # candidates are looked up by reader index, as keypoints' are
+    per_view: list[list[np.ndarray]] = [[none] * n for _ in range(V)]
+    last, ages = [none] * V, [np.zeros(0, int)] * V  # each view's candidates of the frame before, frames undetected
+    bar = tqdm(total=len(run.indices), desc="adafuse infer (people: detector + backbone)", unit="frame",
+               disable=not progress, file=sys.stderr)
+    with ThreadPoolExecutor(1) as reading:
+        ahead = reading.submit(reader.read, run.indices[0]) if run.indices else None
+        for t, i in enumerate(run.indices):
+            imgs = ahead.result()
+            if t + 1 < len(run.indices):
+                ahead = reading.submit(reader.read, run.indices[t + 1])
+            for v, img in enumerate(imgs):
+                if img is None:
+                    warn(v, "no readable image", t)
+                    continue
+                boxes, age = _carried_boxes(detector.detect_image(img).boxes, last[v], ages[v])
+                if not len(boxes):
+                    last[v], ages[v] = none, np.zeros(0, int)
+                    continue
+                P = len(boxes)
+                hout = backbone.from_frames(Frames(torch.from_numpy(np.asarray(boxes, np.float32))[None],
+                                                   images=torch.from_numpy(np.repeat(img[None, None], P, 1))))
+                hm = hout.heatmaps.float()
+                xy, peak, usable = soft_argmax(hm, fz.temperature, fz.window_sigmas * fz.sigma, fz.threshold)
+                xy = to_image(xy, hout.affine.to(xy.dtype))[0].double().numpy()  # (P, J, 2)
+                conf = np.where(usable[0].numpy(), peak[0].clamp(0, 1).double().numpy(), 0.0)
+                xy[conf == 0] = np.nan
+                per_view[v][i] = last[v] = np.concatenate([xy, conf[..., None]], -1)
+                ages[v] = age
+            bar.update(1)
+    bar.close()
+    return KeypointSequence(list(range(n)), per_view, list(run.names), "backbone", tuple(run.joint_names))
+
+
+# a person the detector misses in a frame keeps the box of its 2D joints of the frame before, for this many frames
+CARRY_FRAMES = 10
+
+
+def _carried_boxes(found: np.ndarray, previous: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The detector's boxes (age 0) and, for each previous candidate that no detector box overlaps (IoU < 0.3),
+    the box of its confident 2D joints grown by 30 % for the motion (age + 1, up to ``CARRY_FRAMES``).
+
+    Returns:
+        (N, 4) boxes and (N,) ages (frames since the detector last found that person).
+    """
+    found = np.asarray(found, np.float64).reshape(-1, 4)
+    if len(previous):
+        box = kpio.person_boxes(previous, 0.3)
+        keep = np.isfinite(box).all(-1) & ((previous[..., 2] > 0.3).sum(-1) >= 4) & (age < CARRY_FRAMES)
+        if len(found) and keep.any():
+            keep &= (box_iou(np.nan_to_num(box), found) < 0.3).all(1)
+        grow = 0.3 * np.maximum(box[:, 2] - box[:, 0], box[:, 3] - box[:, 1])[:, None]
+        carried = (box + np.concatenate([-grow, -grow, grow, grow], -1))[keep]
+        return np.concatenate([found, carried]), np.concatenate([np.zeros(len(found), int), age[keep] + 1])
+    return found, np.zeros(len(found), int)
+
+
 def _read_stacked(reader: Any, index: int) -> tuple[list[np.ndarray | None], np.ndarray | None]:
     """One frame of every camera and their (1, V, H, W, 3) stack (None when no image could be read)."""
     imgs = reader.read(index)
@@ -506,9 +582,6 @@ def run_inference(
 
     t_start = time.perf_counter()
     run = open_sources(inputs, cfg, say)
-    if run.seq is None and cfg.people.count != "1":
-        raise AdafuseError(f"people {cfg.people.count!r} needs 2D keypoints (--keypoints): video and image mode "
-                           "reconstruct one person so far")
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
     engine.joint_names = tuple(run.joint_names)
@@ -527,6 +600,8 @@ def run_inference(
             tail = "; it is left out there, the run goes on" if left_out else ""
             say(f"camera {run.names[v]}: {what} (first at frame {run.frames[t]}){tail}")
 
+    if run.seq is None and cfg.people.count != "1":  # several people on images: their 2D joints first
+        run.seq = video_candidates(run, cfg, engine, warn, progress)
     bar = tqdm(total=T, desc=f"adafuse infer ({method})", unit="frame", disable=not progress, file=sys.stderr)
     plan = None
     if run.seq is not None and use_people_path(run, cfg):

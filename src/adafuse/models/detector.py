@@ -53,7 +53,8 @@ class Detections:
     scores: np.ndarray
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, M) intersection over union of boxes a (N, 4) and b (M, 4), x0, y0, x1, y1."""
     x0 = np.maximum(a[:, None, 0], b[None, :, 0])
     y0 = np.maximum(a[:, None, 1], b[None, :, 1])
     x1 = np.minimum(a[:, None, 2], b[None, :, 2])
@@ -125,7 +126,7 @@ class PersonDetector:
         order = np.argsort(-score[keep])
         chosen: list[int] = []
         for i in order:  # greedy NMS on the SSD boxes
-            if not chosen or (_iou(ssd[i : i + 1], ssd[chosen]) < self.iou).all():
+            if not chosen or (box_iou(ssd[i : i + 1], ssd[chosen]) < self.iou).all():
                 chosen.append(int(i))
         kps = kps[chosen]
         radius = np.linalg.norm(kps[:, 1] - kps[:, 0], axis=-1)

@@ -71,14 +71,15 @@ class Associator:
         min_joints: two candidates must share at least this many confident joints to be compared.
         min_views: people seen by fewer views are not returned (2 is the least that gives 3D).
         max_extent_m: a group whose triangulated joints span more than this (twice the 90th percentile of their
-            distances to their median point, metres; a standing adult's is about 1.5 m, 1.8 m lying) is not a
+            distances to their median point, metres; a standing adult's is about 1.5 m, 1.8 m lying, 2.4-2.5 m
+            with the arms raised and BlazePose's hand landmarks, measured on Pose2Sim's demo) is not a
             person: false detections that agree by chance, e.g. passers-by close to cameras that look at one
             point, triangulate as a giant. None: no check.
     """
 
     def __init__(self, cams: Cameras, min_confidence: float = 0.3, max_px: float | None = None,
                  reject_px: float | None = None, min_joints: int = 3, min_views: int = 2,
-                 max_extent_m: float | None = 2.4):
+                 max_extent_m: float | None = 3.0):
         if cams.K.dim() != 3:
             raise ShapeError(f"cams must have shape (V,), got {tuple(cams.shape)}")
         if cams.shape[0] < 2:

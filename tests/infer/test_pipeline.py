@@ -57,6 +57,10 @@ def test_outputs_and_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["cameras"]) == {"cam_01", "cam_02", "cam_03", "cam_04"}
     assert summary["frames"] == 8 and summary["joints"]["RKnee"]["mean_cameras"] == 4
+    for key in ("timing_s", "timing_cpu_s"):  # where the time went, wall and CPU, each stage measured
+        assert set(summary[key]) == {"sources", "frames", "finish"} and all(v >= 0 for v in summary[key].values())
+    assert summary["frames_per_s"] == pytest.approx(8 / summary["timing_s"]["frames"], rel=0.05, abs=0.2)
+    assert summary["frames_per_cpu_s"] == pytest.approx(8 / summary["timing_cpu_s"]["frames"], rel=0.05, abs=0.2)
     with np.load(out / "joints3d.npz") as z:
         np.testing.assert_allclose(z["joints_raw"], res.joints_raw)
         assert z["joints"].shape == (8, 25, 3) and list(z["camera_names"]) == res.camera_names

@@ -7,7 +7,8 @@ user has them. 2D detections: the true projections + 1.5 px noise, confidence 0.
 
 Figures (one JSON object):
 - ``keypoints_frames_per_s``: keypoints mode, method adafuse (the shipped weight net), inside the run (the frame
-  loop: person selection, heatmaps, engine; from ``summary.json``'s ``timing_s``); ``keypoints_ransac_frames_per_s``
+  loop: person selection, heatmaps, engine; from ``summary.json``'s ``timing_s``), and ``*_frames_per_cpu_s`` the
+  same per CPU-second of the process (``timing_cpu_s``: with one thread, what an idle core would give); ``keypoints_ransac_frames_per_s``
   the same with method ransac; ``*_run_s``: the whole ``run_inference`` call (reading, frames, outputs);
 - ``startup_s``: a fresh ``adafuse infer`` process on this input with ``--frames 0 0``, from process start to its
   exit (one frame processed and its outputs written: an upper bound of the time to the first frame);
@@ -176,8 +177,10 @@ def run(args: argparse.Namespace) -> dict:
             t0 = time.perf_counter()
             summary = _keypoints_run(calib, pose, root / f"out-{method}", method)
             result[key] = summary["frames_per_s"]
+            result[key.replace("_per_s", "_per_cpu_s")] = summary["frames_per_cpu_s"]
             result[f"{key.removesuffix('_frames_per_s')}_run_s"] = round(time.perf_counter() - t0, 2)
             result[f"{key.removesuffix('_frames_per_s')}_timing_s"] = summary["timing_s"]
+            result[f"{key.removesuffix('_frames_per_s')}_timing_cpu_s"] = summary["timing_cpu_s"]
         result["startup_s"] = round(_startup(calib, pose, root / "out-startup"), 2)
         result.update(_video_fraction(root, 10 if args.quick else 40))
     result["before"] = BEFORE

@@ -580,7 +580,7 @@ def run_inference(
         messages.append(msg)
         (log or (lambda m: tqdm.write(f"adafuse infer: {m}", file=sys.stderr)))(msg)
 
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     run = open_sources(inputs, cfg, say)
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
@@ -589,7 +589,7 @@ def run_inference(
     sources = [*inputs.keypoints, *inputs.videos, *([inputs.images] if inputs.images is not None else []),
                inputs.calib]
     out_dir = prepare_output_dir(inputs.out, sources)
-    t_frames = time.perf_counter()
+    t_frames, c_frames = time.perf_counter(), time.process_time()
     T, V, J = len(run.frames), len(run.names), len(run.joint_names)
     res = Results(T, V, J, run.seq is not None)
     warned: set[tuple[int, str]] = set()
@@ -611,7 +611,7 @@ def run_inference(
     else:
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
-    t_finish = time.perf_counter()
+    t_finish, c_finish = time.perf_counter(), time.process_time()
     if plan is not None:
         result = finish_people(run, many, plan, cfg, method, messages, say)
     else:
@@ -626,7 +626,11 @@ def run_inference(
     # where the time went: reading the inputs, the frame loop (persons, heatmaps, engine), filter + outputs
     result.summary["timing_s"] = {"sources": round(t_frames - t_start, 3), "frames": round(t_finish - t_frames, 3),
                                   "finish": round(time.perf_counter() - t_finish, 3)}
+    # the same in CPU seconds of this process (all its threads): the figure that means something on a shared machine
+    result.summary["timing_cpu_s"] = {"sources": round(c_frames - c_start, 3), "frames": round(c_finish - c_frames, 3),
+                                      "finish": round(time.process_time() - c_finish, 3)}
     result.summary["frames_per_s"] = round(T / max(t_finish - t_frames, 1e-9), 1)
+    result.summary["frames_per_cpu_s"] = round(T / max(c_finish - c_frames, 1e-9), 1)
     result.summary["outputs"] = result.outputs
     write_json(out_dir / "summary.json", result.summary)
     if run.reader is not None:

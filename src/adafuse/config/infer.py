@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 from adafuse.config.base import Checked, limit
 from adafuse.errors import ConfigError
 
-METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac")
+METHODS = ("auto", "adafuse", "scorefuse", "heuristicfuse", "nofuse", "ransac", "nofuse_weighted", "dlt", "pose2sim",
+           "scorefuse+ransac", "adafuse+ransac", "adafuse+exclusion")  # "auto" + adafuse.engine.METHODS
 PERSON_SELECTIONS = ("multiview", "largest", "confident", "previous")
 JOINT_SETS = ("input", "occlusion_person")
 PERSON_RULES = ("auto", "views", "largest", "moving")
@@ -17,18 +18,31 @@ PERSON_RULES = ("auto", "views", "largest", "moving")
 class FilterConfig(Checked):
     """Temporal post-processing of the 3D joints (after triangulation, per joint coordinate).
 
-    type: ``"none"`` or ``"butterworth"`` (zero-lag, as Pose2Sim: order/2 forwards and backwards).
+    type: ``"none"``, ``"butterworth"`` (zero-lag low-pass, as Pose2Sim: offline, steady motion below the
+        cut-off), ``"one_euro"`` (causal and adaptive: little lag on fast moves, strong smoothing when still; for
+        live use or jittery detections) or ``"kalman"`` (constant-velocity Kalman + RTS smoother: offline, bridges
+        missing frames, no ringing). See ``adafuse.infer.filter``.
     order: even order of the zero-lag filter (Pose2Sim: 4).
     cutoff_hz: cut-off frequency (Pose2Sim: 6 Hz).
-    interp_max_gap: missing runs up to this many frames are interpolated first (0: none; Pose2Sim: 10).
+    interp_max_gap: missing runs up to this many frames are interpolated first (0: none; Pose2Sim: 10); a longer
+        gap breaks the sequence: nothing is filtered across it.
     interp_kind: ``"cubic"`` (Pose2Sim's default) or ``"linear"``.
+    max_speed_m_s: a frame whose median joint moved faster than this from the previous one is a discontinuity (a
+        cut, another person, independent poses): nothing is filtered across it, and the run says where.
+    one_euro_min_cutoff_hz, one_euro_beta: One-Euro cut-off when still, and its rise per m/s of speed.
+    kalman_accel_m_s2, kalman_noise_m: the Kalman model's acceleration and measurement noise (standard deviations).
     """
 
-    type: str = limit("none", choices=("none", "butterworth"))
+    type: str = limit("none", choices=("none", "butterworth", "one_euro", "kalman"))
     order: int = limit(4, ge=2)  # even: checked by check_filter with the frame rate
     cutoff_hz: float = limit(6.0, gt=0)
     interp_max_gap: int = limit(10, ge=0)
     interp_kind: str = limit("cubic", choices=("cubic", "linear"))
+    max_speed_m_s: float = limit(10.0, gt=0)
+    one_euro_min_cutoff_hz: float = limit(1.0, gt=0)
+    one_euro_beta: float = limit(10.0, ge=0)
+    kalman_accel_m_s2: float = limit(20.0, gt=0)
+    kalman_noise_m: float = limit(0.01, gt=0)
 
 
 @dataclass(frozen=True)
@@ -65,8 +79,11 @@ class PeopleConfig(Checked):
 class InferConfig(Checked):
     """Settings of one inference run.
 
-    method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse), ``adafuse``, ``scorefuse``,
-        ``heuristicfuse``, ``nofuse`` or ``ransac`` (NoFuse heatmaps, RANSAC triangulation).
+    method: ``auto`` (AdaFuse when its weight net is available, else ScoreFuse) or a method of
+        ``adafuse.engine.METHODS``: the paper's ``adafuse``, ``scorefuse``, ``heuristicfuse``, ``nofuse``, ``ransac``
+        (NoFuse heatmaps, RANSAC triangulation); the robust stage after fusion ``adafuse+ransac``,
+        ``scorefuse+ransac``, ``adafuse+exclusion``; ``dlt`` (confidence-weighted DLT of the detections),
+        ``pose2sim`` (Pose2Sim's camera exclusion), ``nofuse_weighted``.
     joints: which joints are reconstructed from 2D keypoints: ``input`` (every keypoint of the input's skeleton,
         named as it names them) or ``occlusion_person`` (mapped to the paper's 15 joints first).
     skeleton: skeleton of given 2D keypoints (``auto`` guesses from the number of keypoints; BODY_25, BODY_25B,
@@ -87,6 +104,10 @@ class InferConfig(Checked):
     triangulation_weights: ``confidence`` (the fused heatmap peak, zero where not usable; weighted DLT as
         Pose2Sim) or ``usable`` (0/1, the official AdaFuse rule).
     ransac_threshold_px: inlier threshold of the RANSAC method, image pixels.
+    refine: refine the 3D joints in pixels after triangulation (``EngineConfig.refine``: Huber loss through the
+        lens distortion, over the views the triangulator used).
+    swaps: before fusion, undo left/right swaps per camera (``EngineConfig.swaps``: a camera's left/right pair is
+        exchanged when the exchanged labels fit the other cameras much better); the summary says how often.
     world_up: up axis of the calibration's world (``z`` for Qualisys/Pose2Sim labs, ``y``); TRC files are written
         Y-up for OpenSim.
     overlays: number of frames drawn per camera (reprojected skeleton over the image or a blank canvas).
@@ -121,6 +142,8 @@ class InferConfig(Checked):
     fps: float | None = limit(None, gt=0)
     triangulation_weights: str = limit("confidence", choices=('confidence', 'usable'))
     ransac_threshold_px: float = limit(20.0, gt=0)
+    refine: bool = False
+    swaps: bool = False
     world_up: str = limit("z", choices=('z', 'y'))
     overlays: int = limit(4, ge=0)
     overlay_video: bool = False

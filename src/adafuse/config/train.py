@@ -96,7 +96,10 @@ class EvalConfig(Checked):
     """``adafuse evaluate``: every method on the same frames, and the paper's analyses."""
 
     split: str = "val"
-    methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
+    methods: tuple[str, ...] = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse",
+                                "pose2sim", "scorefuse+ransac", "adafuse+ransac", "adafuse+exclusion")
+    refine: bool = False  # adafuse.engine: refine every method's joints in pixels (EngineConfig.refine)
+    swaps: bool = False  # adafuse.engine: undo left/right swaps per view before fusion (EngineConfig.swaps)
     batch_size: int = limit(8, ge=1)
     max_frames: int = limit(0, ge=0)  # 0 = all
     # image pixels; 0 = pick from ransac_grid_px (official code: 20 px at ~1000 px)

@@ -35,6 +35,28 @@ def check_shape(name: str, x: Tensor, trailing: Sequence[int | None]) -> None:
         raise ShapeError(f"{name} must have shape {want}, got {tuple(x.shape)}")
 
 
+
+def look_at(centers: Tensor, targets: Tensor, roll: Tensor | float = 0.0) -> tuple[Tensor, Tensor]:
+    """World-to-camera ``R`` (*, 3, 3) and ``t`` (*, 3) of cameras at ``centers`` (*, 3) looking at ``targets``
+    (*, 3): world z up, camera x right, y down, z forward (OpenCV); ``roll`` (*,) radians about the optical axis.
+    A camera looking straight down or up takes the world x axis as its x."""
+    z = targets - centers
+    z = z / z.norm(dim=-1, keepdim=True)
+    up = torch.zeros_like(z)
+    up[..., 2] = 1.0
+    x = torch.linalg.cross(z, up)
+    n = x.norm(dim=-1, keepdim=True)
+    x = torch.where(n < 1e-6, torch.tensor([1.0, 0.0, 0.0], dtype=z.dtype, device=z.device), x / n.clamp_min(1e-12))
+    y = torch.linalg.cross(z, x)
+    R = torch.stack([x, y, z], -2)  # rows: the camera axes in the world
+    roll = torch.as_tensor(roll, dtype=z.dtype, device=z.device)
+    if bool((roll != 0).any()):
+        c, s = roll.cos(), roll.sin()
+        zero, one = torch.zeros_like(c), torch.ones_like(c)
+        Rz = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], -1).reshape(*c.shape, 3, 3)
+        R = Rz @ R
+    return R, -(R @ centers.unsqueeze(-1)).squeeze(-1)
+
 def distort_normalized(xn: Tensor, dist: Tensor) -> Tensor:
     """Apply OpenCV distortion to normalised camera coordinates.
 
@@ -396,6 +418,51 @@ class Cameras:
         if bool((self.dist != 0).any()):
             xd = undistort_normalized(xd, self.dist.unsqueeze(-2))
         return xd if normalized else self.normalized_to_pixels(xd)
+
+    def undistort_planar(self, u: Tensor, v: Tensor) -> tuple[Tensor, Tensor]:
+        """Planar, gradient-free form of ``undistort_points(normalized=True)`` for the triangulators' hot path.
+
+        Args:
+            u, v: (*, N) finite distorted pixel coordinates (the cameras' leading shape broadcast against ``*``).
+
+        Returns:
+            x, y: (*, N) undistorted normalised coordinates, the same values as ``undistort_points`` (NaN where the
+            inversion did not converge), without its interleaved (*, N, 2) copies. Where a gradient is needed (any
+            input requiring one) it is ``undistort_points`` itself.
+        """
+        if torch.is_grad_enabled() and any(a.requires_grad for a in (u, v, self.K, self.dist)):
+            xn = self.undistort_points(torch.stack([u, v], -1), normalized=True)
+            return xn[..., 0], xn[..., 1]
+        K = self.K
+        du, dv = u - K[..., 0, 2, None], v - K[..., 1, 2, None]
+        a, b, c, d = K[..., 0, 0, None], K[..., 0, 1, None], K[..., 1, 0, None], K[..., 1, 1, None]
+        if bool((K[..., 0, 1] == 0).all()) and bool((K[..., 1, 0] == 0).all()):
+            x, y = du / a, dv / d
+        else:
+            det = a * d - b * c  # K is validated non-singular
+            x, y = (d * du - b * dv) / det, (a * dv - c * du) / det
+        if not bool((self.dist != 0).any()):
+            return x, y
+        lead = broadcast_shapes(x.shape[:-1], self.dist.shape[:-1])
+        N = x.shape[-1]
+        with torch.no_grad():
+            tu = x.expand(*lead, N).reshape(-1, N)
+            tv = y.expand(*lead, N).reshape(-1, N)
+            L = tu.shape[0]
+            coef = self.dist.to(tu.dtype).expand(*lead, 5).reshape(L, 1, 5)
+            xs, ys = torch.empty_like(tu), torch.empty_like(tv)
+            ok = torch.empty(tu.shape, dtype=torch.bool, device=tu.device)
+            cols = min(N, _BLOCK)
+            rows = max(1, _BLOCK // max(1, cols))
+            for r0 in range(0, L, rows):
+                for c0 in range(0, N, cols):
+                    rs, cs = slice(r0, r0 + rows), slice(c0, c0 + cols)
+                    bu, bv, bok = _undistort_block(tu[rs, cs].contiguous(), tv[rs, cs].contiguous(), coef[rs], 50, 1e-12)
+                    xs[rs, cs], ys[rs, cs], ok[rs, cs] = bu, bv, bok
+            if not bool(ok.all()):
+                nan = torch.full((), float("nan"), dtype=xs.dtype)
+                xs, ys = torch.where(ok, xs, nan), torch.where(ok, ys, nan)
+        return xs.reshape(*lead, N), ys.reshape(*lead, N)
 
     def reprojection_error(self, X: Tensor, pts: Tensor) -> Tensor:
         """(*, N) pixel distance between the projections of ``X``: (*, N, 3) and observed ``pts``: (*, N, 2)."""

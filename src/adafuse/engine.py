@@ -6,7 +6,16 @@ validation, ``adafuse infer`` (video, image and keypoint inputs), the demo and t
 docs/ is therefore what a user of ``adafuse infer`` gets with the same heatmaps and settings.
 
 A method is a fusion (``adafuse.fusion.fuse``: nofuse, heuristicfuse, scorefuse, adafuse) followed by a
-triangulator (the weighted DLT or RANSAC of ``adafuse.geometry.triangulation``); ``METHODS`` lists them.
+triangulator (``TRIANGULATORS``: the weighted DLT or RANSAC of ``adafuse.geometry.triangulation``, Pose2Sim's
+camera exclusion of ``adafuse.geometry.robust``); ``METHODS`` lists them. Besides the paper's five:
+
+- ``adafuse+ransac``, ``scorefuse+ransac``, ``adafuse+exclusion``: the robust stage after fusion: the fused 2D
+  joints go into a consensus estimator, so a confidently wrong view is left out after fusion has done its part;
+- ``dlt``: the plain confidence-weighted DLT of the 2D detections (the input keypoints when the engine is given
+  them, as ``adafuse infer --keypoints`` does; NoFuse's 2D joints otherwise), what most pipelines do today;
+- ``pose2sim``: the same detections and weights with Pose2Sim's camera-exclusion rule.
+
+``EngineConfig.refine`` adds a non-linear refinement in pixels (``adafuse.geometry.refine``) after any of them.
 
 The view-weight rule is an explicit setting (``EngineConfig.view_weights``):
 
@@ -27,11 +36,14 @@ from typing import Any, Callable, Sequence
 import torch
 from torch import Tensor
 
-from adafuse.config.engine import VIEW_WEIGHTS, EngineConfig
+from adafuse.config.engine import REFINE_LOSSES, VIEW_WEIGHTS, EngineConfig
 from adafuse.config.fusion import FusionConfig
+from adafuse.data.joints import left_right_pairs
 from adafuse.errors import AdafuseError, ShapeError
 from adafuse.fusion import FusionOutput, fuse_methods, to_image
 from adafuse.geometry.camera import Cameras
+from adafuse.geometry.refine import refine_points
+from adafuse.geometry.robust import triangulate_exclusion, undo_swaps
 from adafuse.geometry.triangulation import Triangulation, triangulate, triangulate_ransac
 
 __all__ = ["Method", "METHODS", "Reconstruction", "reconstruct", "reconstruct_methods", "method_names", "label"]
@@ -47,7 +59,12 @@ def _ransac(cams: Cameras, points: Tensor, weights: Tensor, cfg: EngineConfig) -
     return triangulate_ransac(cams, points, weights, threshold_px=cfg.ransac_threshold_px, seed=cfg.seed)
 
 
-TRIANGULATORS: dict[str, Triangulator] = {"dlt": _dlt, "ransac": _ransac}
+def _exclusion(cams: Cameras, points: Tensor, weights: Tensor, cfg: EngineConfig) -> Triangulation:
+    return triangulate_exclusion(cams, points, weights, threshold_px=cfg.exclusion_threshold_px,
+                                 min_views=cfg.exclusion_min_views)
+
+
+TRIANGULATORS: dict[str, Triangulator] = {"dlt": _dlt, "ransac": _ransac, "exclusion": _exclusion}
 
 
 @dataclass(frozen=True)
@@ -61,6 +78,8 @@ class Method:
         triangulator: key of ``TRIANGULATORS``.
         view_weights: a rule from ``VIEW_WEIGHTS`` this method always uses, or None (the call's rule).
         paper: the method is one of the paper's five.
+        detections: triangulate the input 2D detections when the engine is given them (the fusion's 2D joints
+            otherwise); the fusion still decides which views are usable and their confidence.
     """
 
     name: str
@@ -69,6 +88,7 @@ class Method:
     triangulator: str = "dlt"
     view_weights: str | None = None
     paper: bool = True
+    detections: bool = False
 
 
 METHODS: dict[str, Method] = {m.name: m for m in (
@@ -78,6 +98,12 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("ransac", "RANSAC", "nofuse", "ransac"),
     Method("nofuse_weighted", "NoFuse + weighted DLT", "nofuse", view_weights="confidence", paper=False),
     Method("adafuse", "AdaFuse", "adafuse"),
+    Method("dlt", "DLT (confidence-weighted)", "nofuse", view_weights="confidence", paper=False, detections=True),
+    Method("pose2sim", "Pose2Sim camera exclusion", "nofuse", "exclusion", "confidence", paper=False,
+           detections=True),
+    Method("scorefuse+ransac", "ScoreFuse + RANSAC", "scorefuse", "ransac", paper=False),
+    Method("adafuse+ransac", "AdaFuse + RANSAC", "adafuse", "ransac", paper=False),
+    Method("adafuse+exclusion", "AdaFuse + camera exclusion", "adafuse", "exclusion", paper=False),
 )}
 
 
@@ -116,6 +142,8 @@ class Reconstruction:
         reprojection_error: (B, V, J) pixels between the projected 3D joint and the fused 2D joints.
         reprojection_error_input: (B, V, J) pixels to the input detections (when given), else None.
         fused: the ``FusionOutput`` behind the 2D joints.
+        swapped: (B, V, J) bool, joints whose left/right labels were exchanged before fusion (``EngineConfig.swaps``),
+            else None.
     """
 
     points: Tensor
@@ -131,6 +159,7 @@ class Reconstruction:
     reprojection_error: Tensor
     reprojection_error_input: Tensor | None
     fused: FusionOutput
+    swapped: Tensor | None = None
 
 
 def _check(heatmaps: Tensor, affine: Tensor, cams: Cameras, view_mask: Tensor | None,
@@ -178,12 +207,15 @@ def reconstruct_methods(
     view_mask: Tensor | None = None,
     detections: Tensor | None = None,
     fused: dict[str, FusionOutput] | None = None,
+    joint_names: Sequence[str] | None = None,
 ) -> dict[str, Reconstruction]:
     """Several methods on the same heatmaps, sharing the epipolar line-max (see ``reconstruct``).
 
     Args:
         methods: names from ``METHODS``.
-        fused: fusion name -> ``FusionOutput`` already computed for these heatmaps (the rest is computed).
+        fused: fusion name -> ``FusionOutput`` already computed for these heatmaps (the rest is computed; all of
+            them again when ``config.swaps`` exchanged channels).
+        joint_names: (J,) names of the joints (needed by ``config.swaps``).
 
     Returns:
         method name -> ``Reconstruction``.
@@ -191,16 +223,52 @@ def reconstruct_methods(
     specs = [get_method(m) for m in methods]
     if any(s.fusion == "adafuse" for s in specs) and weight_net is None:
         raise AdafuseError("method 'adafuse' needs a trained weight network (--fusion / --weights CKPT)")
-    if config.view_weights not in VIEW_WEIGHTS:
-        raise AdafuseError(f"view_weights must be one of {list(VIEW_WEIGHTS)}, got {config.view_weights!r}")
+    check_config(config)
     cams_b = _check(heatmaps, affine, cams, view_mask, detections)
     fused = dict(fused or {})
+    # one rig for all frames stays (V,): the triangulators broadcast it (and validate V cameras, not B x V)
+    cams64 = (cams if len(cams.shape) == 1 else cams_b).to(dtype=torch.float64, device=heatmaps.device)
+    swapped = None
+    if config.swaps:
+        heatmaps, detections, swapped, fused = _undo_swaps(heatmaps, affine, cams64, fusion_config, view_mask,
+                                                            detections, fused, joint_names, config)
     todo = sorted({s.fusion for s in specs} - set(fused))
     if todo:
         fused.update(fuse_all(todo, heatmaps, affine, cams_b, fusion_config, weight_net))
-    # one rig for all frames stays (V,): the triangulators broadcast it (and validate V cameras, not B x V)
-    cams64 = (cams if len(cams.shape) == 1 else cams_b).to(dtype=torch.float64, device=heatmaps.device)
-    return {s.name: _triangulate(s, fused[s.fusion], affine, cams64, config, view_mask, detections) for s in specs}
+    return {s.name: _triangulate(s, fused[s.fusion], affine, cams64, config, view_mask, detections, swapped)
+            for s in specs}
+
+
+def _undo_swaps(heatmaps, affine, cams64, fusion_config, view_mask, detections, fused, joint_names, config):
+    """Left/right swaps undone per view before fusion; returns heatmaps, detections, swapped (B, V, J), fused."""
+    if joint_names is None or len(joint_names) != heatmaps.shape[2]:
+        raise AdafuseError(f"swaps need the names of the {heatmaps.shape[2]} joints (to pair left and right), got "
+                           f"{None if joint_names is None else len(joint_names)}")
+    pairs = left_right_pairs(joint_names)
+    B, V, J = heatmaps.shape[:3]
+    if not pairs:
+        return heatmaps, detections, torch.zeros(B, V, J, dtype=torch.bool, device=heatmaps.device), fused
+    nof = fused.get("nofuse")
+    if nof is None:
+        nof = fuse_all(["nofuse"], heatmaps, affine, cams64, fusion_config)["nofuse"]
+    if detections is not None:
+        pts = detections.to(torch.float64)
+    else:
+        pts = to_image(nof.joints.detach(), affine.to(nof.joints.dtype)).to(torch.float64)
+    usable = nof.usable.bool() & torch.isfinite(pts).all(-1)
+    if view_mask is not None:
+        usable = usable & view_mask.to(usable.device).bool().unsqueeze(-1)
+    pt = torch.tensor(pairs, dtype=torch.long, device=heatmaps.device)
+    with torch.no_grad():
+        _, _, swapped = undo_swaps(cams64, pts, usable.to(torch.float64), pt, config.swap_ratio, config.swap_min_px)
+    if not bool(swapped.any()):
+        return heatmaps, detections, swapped, fused
+    mate = torch.arange(J, device=heatmaps.device)
+    mate[pt[:, 0]], mate[pt[:, 1]] = pt[:, 1], pt[:, 0]
+    heatmaps = torch.where(swapped[..., None, None], heatmaps[:, :, mate], heatmaps)
+    if detections is not None:
+        detections = torch.where(swapped.unsqueeze(-1), detections[:, :, mate], detections)
+    return heatmaps, detections, swapped, {}  # every fusion again, on the corrected heatmaps
 
 
 def reconstruct(
@@ -214,6 +282,7 @@ def reconstruct(
     view_mask: Tensor | None = None,
     detections: Tensor | None = None,
     fused: FusionOutput | None = None,
+    joint_names: Sequence[str] | None = None,
 ) -> Reconstruction:
     """Fuse the heatmaps of a batch of frames and triangulate their joints.
 
@@ -232,13 +301,31 @@ def reconstruct(
         detections: (B, V, J, 2) input 2D detections in image pixels (NaN = none), for the reprojection error
             against them.
         fused: this batch's ``FusionOutput`` of the method's fusion, if already computed.
+        joint_names: (J,) joint names, for ``config.swaps`` (left/right pairs by name).
 
     Returns:
         ``Reconstruction``.
     """
     spec = get_method(method)
     return reconstruct_methods([method], heatmaps, affine, cams, fusion_config, weight_net, config, view_mask,
-                               detections, None if fused is None else {spec.fusion: fused})[method]
+                               detections, None if fused is None else {spec.fusion: fused}, joint_names)[method]
+
+
+def check_config(config: EngineConfig) -> None:
+    """``AdafuseError`` naming the first ``EngineConfig`` field that cannot work."""
+    if config.view_weights not in VIEW_WEIGHTS:
+        raise AdafuseError(f"view_weights must be one of {list(VIEW_WEIGHTS)}, got {config.view_weights!r}")
+    if config.refine_loss not in REFINE_LOSSES:
+        raise AdafuseError(f"refine_loss must be one of {list(REFINE_LOSSES)}, got {config.refine_loss!r}")
+    for key in ("refine_scale_px", "exclusion_threshold_px"):  # (RANSAC checks its own threshold)
+        if not getattr(config, key) > 0:
+            raise AdafuseError(f"{key} must be > 0, got {getattr(config, key)!r}")
+    if not (0 < config.swap_ratio <= 1) or config.swap_min_px < 0:
+        raise AdafuseError(f"swap_ratio must be in (0, 1] and swap_min_px >= 0, got {config.swap_ratio} and "
+                           f"{config.swap_min_px}")
+    if config.refine_iterations < 0 or config.exclusion_min_views < 2:
+        raise AdafuseError(f"refine_iterations must be >= 0 and exclusion_min_views >= 2, got "
+                           f"{config.refine_iterations} and {config.exclusion_min_views}")
 
 
 def _view_weights(rule: str, usable: Tensor, confidence: Tensor) -> Tensor:
@@ -247,16 +334,30 @@ def _view_weights(rule: str, usable: Tensor, confidence: Tensor) -> Tensor:
     return torch.where(usable, confidence.to(torch.float64).clamp_min(1e-6), torch.zeros((), dtype=torch.float64))
 
 
+def _refine(cams64: Cameras, j2d: Tensor, wts: Tensor, tri: Triangulation, cfg: EngineConfig) -> Triangulation:
+    """The triangulator's points refined in pixels over the views it used (their DLT weights)."""
+    used = tri.inliers.bool() & tri.valid.unsqueeze(-2)
+    ref = refine_points(cams64, j2d, wts * used.to(wts.dtype), tri.points.to(torch.float64), loss=cfg.refine_loss,
+                        scale_px=cfg.refine_scale_px, iterations=cfg.refine_iterations)
+    # a joint the triangulator could not place stays invalid (refine only starts from finite points)
+    return ref
+
+
 def _triangulate(spec: Method, out: FusionOutput, affine: Tensor, cams64: Cameras, cfg: EngineConfig,
-                 view_mask: Tensor | None, detections: Tensor | None) -> Reconstruction:
+                 view_mask: Tensor | None, detections: Tensor | None, swapped: Tensor | None = None
+                 ) -> Reconstruction:
     with torch.no_grad():
         j2d = to_image(out.joints.detach(), affine.to(out.joints.dtype)).to(torch.float64)
+        if spec.detections and detections is not None:
+            j2d = detections.to(torch.float64)
         usable = out.usable.bool() & torch.isfinite(j2d).all(-1)
         if view_mask is not None:
             usable = usable & view_mask.to(usable.device).bool().unsqueeze(-1)
         rule = spec.view_weights or cfg.view_weights
         wts = _view_weights(rule, usable, out.confidence.detach())
         tri = TRIANGULATORS[spec.triangulator](cams64, j2d, wts, cfg)
+        if cfg.refine:
+            tri = _refine(cams64, j2d, wts, tri, cfg)
         err_in = None
         if detections is not None:
             proj = cams64.project(tri.points.to(torch.float64).unsqueeze(-3).expand(*j2d.shape[:-1], 3))
@@ -265,5 +366,5 @@ def _triangulate(spec: Method, out: FusionOutput, affine: Tensor, cams64: Camera
     weights = None if out.weights is None else out.weights.detach()
     return Reconstruction(
         tri.points.to(torch.float64), tri.valid.bool(), tri.n_views, used, j2d, out.confidence.detach(), weights,
-        usable, wts, rule, tri.reprojection_error.to(torch.float64), err_in, out,
+        usable, wts, rule, tri.reprojection_error.to(torch.float64), err_in, out, swapped,
     )

@@ -1,5 +1,6 @@
 import json
 import math
+from dataclasses import replace
 
 import pytest
 import torch
@@ -105,7 +106,9 @@ def test_full_evaluation_structure(cache, net, tmp_path):
     fc = default_fusion_config()
     res = E.run_evaluation(cache, fc, {"full": net, "geometry": net}, cfg, rigs=[("ring3", other, fc, net)],
                            progress=False)
-    assert set(res["methods"]) == set(METHODS)
+    # every method but dlt, which without input detections is NoFuse's joints with the confidence rule
+    # (= nofuse_weighted)
+    assert set(res["methods"]) == set(METHODS) - {"dlt"}
     for m, v in res["methods"].items():
         assert v["frames"] == 8
         assert 0 <= v["pckh_all"] <= 1 and 0 <= v["pckh_occluded"] <= 1
@@ -138,9 +141,19 @@ def test_cli_end_to_end_with_pseudo_backbone(tmp_path, cache):
                    str(tmp_path / "r.json"), "--config", str(conf), "--quick", "--quiet"])
     assert rc == 0
     data = json.loads((tmp_path / "r.json").read_text())
-    assert set(data["methods"]) == set(METHODS)
+    assert set(data["methods"]) == set(METHODS) - {"dlt"}
     assert data["settings"]["backbone"] == "gt-noisy"
     assert data["generalisation"]["ring3"]["adafuse_trained_here_mm"] is None
     text = (tmp_path / "out" / "report.md").read_text()
     assert "pseudo-backbone" in text
     assert (tmp_path / "out" / "camera_sweep.png").exists()
+
+
+def test_threshold_selection_and_methods_run_with_swaps_and_refine(cache, net):
+    # the RANSAC threshold sweep used the engine without the joint names: --swaps stopped evaluate with an error
+    cfg = EvalConfig(batch_size=4, swaps=True, refine=True, ransac_select_frames=4, ransac_grid_px=(8.0, 20.0))
+    sel = E.select_ransac_threshold(cache, default_fusion_config(), cfg, progress=False)
+    assert sel["threshold_px"] in (8.0, 20.0) and len(sel["mpjpe_mm"]) == 2
+    accs = E.evaluate_methods(cache, default_fusion_config(), net, replace(cfg, ransac_threshold_px=sel["threshold_px"]),
+                              ["ransac", "adafuse+ransac"], progress=False)
+    assert all(a.summary()["mpjpe_mm"] < 200 for a in accs.values())

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from adafuse.data.generate.rigs import look_at
 from adafuse.geometry.camera import Cameras
 from adafuse.io.keypoints import write_openpose_json as write_openpose
 
@@ -20,16 +21,6 @@ BODY_25B_REST = np.array([
     [-0.12, 0.00, 0.08], [0.12, 0.00, 0.08], [0.00, 0.00, 1.45], [0.00, 0.02, 1.75], [-0.13, 0.15, 0.02],
     [-0.17, 0.12, 0.02], [-0.12, -0.05, 0.03], [0.13, 0.15, 0.02], [0.17, 0.12, 0.02], [0.12, -0.05, 0.03],
 ])
-
-
-def look_at(center: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    z = target - center
-    z = z / np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x = x / np.linalg.norm(x)
-    y = np.cross(z, x)
-    R = np.stack([x, y, z])
-    return R, -R @ center
 
 
 def make_cameras(n: int = 4, radius: float = 3.5, size: int = 1000, f: float = 900.0) -> Cameras:
@@ -76,16 +67,20 @@ class Rig:
     frames: int
 
 
-def build_rig(tmp_path: Path, frames: int = 10, distractor_view: int | None = 0, dropout: tuple | None = None) -> Rig:
+def build_rig(tmp_path: Path, frames: int = 10, distractor_view: int | None = 0, dropout: tuple | None = None,
+              independent: bool = False) -> Rig:
     """Project a moving BODY_25B person into 4 cameras and write OpenPose JSON + a Pose2Sim TOML.
 
     distractor_view: in that view a larger second person (off to the side, 1 m closer) is added to every frame.
     dropout: (view, first, last) frames where that view has no detection file content.
+    independent: every frame a person at an independent random place within 0.6 m (not a sequence).
     """
     cams = make_cameras()
     T = frames
     t = np.arange(T)
     shift = np.stack([0.1 * np.sin(t / 3), 0.05 * t / T, np.zeros(T)], -1)
+    if independent:
+        shift = np.random.default_rng(1).uniform(-0.6, 0.6, (T, 3)) * np.array([1.0, 1.0, 0.0])
     world = BODY_25B_REST[None] + shift[:, None]
     V = len(cams)
     uv = cams.project(torch.from_numpy(world).unsqueeze(1).expand(T, V, 25, 3)).numpy()

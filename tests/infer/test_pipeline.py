@@ -57,6 +57,10 @@ def test_outputs_and_summary(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["cameras"]) == {"cam_01", "cam_02", "cam_03", "cam_04"}
     assert summary["frames"] == 8 and summary["joints"]["RKnee"]["mean_cameras"] == 4
+    for key in ("timing_s", "timing_cpu_s"):  # where the time went, wall and CPU, each stage measured
+        assert set(summary[key]) == {"sources", "frames", "finish"} and all(v >= 0 for v in summary[key].values())
+    assert summary["frames_per_s"] == pytest.approx(8 / summary["timing_s"]["frames"], rel=0.05, abs=0.2)
+    assert summary["frames_per_cpu_s"] == pytest.approx(8 / summary["timing_cpu_s"]["frames"], rel=0.05, abs=0.2)
     with np.load(out / "joints3d.npz") as z:
         np.testing.assert_allclose(z["joints_raw"], res.joints_raw)
         assert z["joints"].shape == (8, 25, 3) and list(z["camera_names"]) == res.camera_names
@@ -76,6 +80,24 @@ def test_outputs_and_summary(tmp_path):
         labels = [x.strip() for x in reader.point_labels]
         n = sum(1 for _ in reader.read_frames())
     assert labels == labels_trc and len(labels) == 25 and n == 8
+
+
+@pytest.mark.parametrize("kind", ["butterworth", "kalman"])
+def test_filter_never_mixes_independent_poses(tmp_path, kind):
+    # frames that are not a sequence (each pose elsewhere): the filter must leave them alone and say so, not smooth
+    # them into one another (which was ~0.5 m wrong)
+    rig = build_rig(tmp_path, frames=24, distractor_view=None, independent=True)
+    msgs = []
+    res = run_inference(InferenceInputs(rig.calib, tmp_path / "out", [rig.pose_dir]),
+                        small_config(method="dlt", overlays=0, plot=False, filter=FilterConfig(type=kind)),
+                        progress=False, log=msgs.append)
+    assert np.linalg.norm(res.joints - rig.world, axis=-1).max() < 0.03
+    np.testing.assert_allclose(res.joints, res.joints_raw, atol=1e-6)  # (nm: a 2-frame Kalman piece)
+    line = [m for m in msgs if m.startswith(f"filter {kind}")]
+    assert len(line) == 1 and "break(s)" in line[0] and "stay unfiltered" in line[0], msgs
+    info = res.summary["filter"]
+    assert info["type"] == kind and info["pieces"] == len(info["breaks"]) + 1 > 10
+    assert {b["reason"] for b in info["breaks"]} == {"jump"} and info["unfiltered_frames"] > 12
 
 
 def test_missing_camera_frames_are_reported_and_skipped(tmp_path):

@@ -56,8 +56,16 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cameras", metavar="IN=CAM,...", help="which calibrated camera each input is, e.g. "
                         "view_a=cam1,view_b=cam2 (inputs named by folder or file stem, less _json)")
     parser.add_argument("--config", help="TOML/YAML file with InferConfig keys (flags override it)")
-    parser.add_argument("--method", choices=METHODS, help="fusion method (default auto: adafuse if its weights are "
-                        "available, else scorefuse)")
+    parser.add_argument("--method", choices=METHODS, help="3D method (default auto: adafuse if its weights are "
+                        "available, else scorefuse). The paper's: adafuse, scorefuse, heuristicfuse, nofuse, ransac; "
+                        "a robust stage after fusion: adafuse+ransac, scorefuse+ransac, adafuse+exclusion; what "
+                        "other pipelines do: dlt (confidence-weighted DLT of the detections), pose2sim (Pose2Sim's "
+                        "camera exclusion), nofuse_weighted")
+    parser.add_argument("--refine", action="store_true", help="refine the 3D joints by minimising their reprojection "
+                        "error in pixels (Huber loss, through the lens distortion) after triangulation")
+    parser.add_argument("--swaps", action="store_true", help="undo left/right swaps per camera before fusion (a "
+                        "camera's left/right pair is exchanged when that fits the other cameras much better); the "
+                        "summary reports how often")
     parser.add_argument("--weights", help="AdaFuse weight-net checkpoint")
     parser.add_argument("--skeleton", help="skeleton of the keypoints: auto (default), BODY_25, BODY_25B, HALPE_26, "
                         "COCO_17, BLAZEPOSE, OCCLUSION_PERSON (already our 15 joints)")
@@ -74,7 +82,14 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-confidence", dest="min_confidence", type=float, help="drop detections below (0.3)")
     parser.add_argument("--fps", type=float, help="frame rate (default: from the videos, else 30)")
     parser.add_argument("--frames", nargs=2, type=int, metavar=("FIRST", "LAST"), help="frame range, inclusive")
-    parser.add_argument("--filter", choices=("none", "butterworth"), help="temporal filter (default none)")
+    parser.add_argument("--filter", choices=("none", "butterworth", "one_euro", "kalman"),
+                        help="temporal filter (default none): butterworth (zero-lag low-pass as Pose2Sim, offline, "
+                             "steady motion), one_euro (causal, adaptive: live use, jittery detections), kalman "
+                             "(constant-velocity Kalman + RTS smoother: offline, bridges missing frames, no "
+                             "ringing). Never applied across a gap longer than --interp-gap, a jump in frame "
+                             "numbers or a pose jump faster than --max-speed: the run says where")
+    parser.add_argument("--max-speed", dest="max_speed", type=float,
+                        help="m/s: a faster median joint motion between frames breaks the filter (10)")
     parser.add_argument("--cutoff", type=float, help="Butterworth cut-off in Hz (6)")
     parser.add_argument("--interp-gap", dest="interp_gap", type=int, help="interpolate gaps up to N frames (10)")
     parser.add_argument("--triangulation-weights", dest="triangulation_weights", choices=("confidence", "usable"))

@@ -44,16 +44,25 @@ from tqdm import tqdm
 from adafuse.config.base import config_to_dict, load_config
 from adafuse.config.engine import EngineConfig
 from adafuse.config.fusion import FusionConfig
-from adafuse.config.infer import (JOINT_SETS, METHODS, PERSON_RULES, PERSON_SELECTIONS, InferConfig, check_device,
-                                  check_filter)
+from adafuse.config.infer import (
+    JOINT_SETS,
+    METHODS,
+    PERSON_RULES,
+    PERSON_SELECTIONS,
+    FilterConfig,
+    InferConfig,
+    check_device,
+    check_filter,
+)
 from adafuse.data.joints import OCCLUSION_PERSON
-from adafuse.engine import Reconstruction, reconstruct
+from adafuse.engine import Reconstruction, get_method, reconstruct
 from adafuse.errors import AdafuseError
 from adafuse.fusion.weightnet import load_weight_net as _load_net
+from adafuse.fusion.softargmax import soft_argmax, to_image
 from adafuse.fusion.weightnet import shipped_weight_net
 from adafuse.geometry.camera import Cameras
 from adafuse.infer import persons
-from adafuse.infer.filter import butterworth, interpolate_gaps
+from adafuse.infer.filter import SMOOTHERS, interpolate_gaps, min_frames, segments, smooth
 from adafuse.infer.outputs import InferenceResult, opensim_note, summarize, write_outputs
 from adafuse.infer.sources import (
     FrameReader,
@@ -69,6 +78,7 @@ from adafuse.io.export import write_json
 from adafuse.io.matching import parse_camera_mapping
 from adafuse.io.outputs import prepare_output_dir
 from adafuse.models.base import Backbone, Frames
+from adafuse.models.detector import box_iou
 from adafuse.models.keypoints import KeypointHeatmaps
 
 __all__ = ["InferenceInputs", "InferenceResult", "run_inference", "config_from_args", "load_weight_net"]
@@ -88,8 +98,8 @@ def check_config(cfg: InferConfig) -> None:
         raise AdafuseError(f"triangulation_weights must be confidence or usable, got {cfg.triangulation_weights!r}")
     if cfg.world_up not in ("z", "y"):
         raise AdafuseError(f"world_up must be 'z' or 'y', got {cfg.world_up!r}")
-    if cfg.filter.type not in ("none", "butterworth"):
-        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use none or butterworth")
+    if cfg.filter.type not in ("none", *SMOOTHERS):
+        raise AdafuseError(f"filter {cfg.filter.type!r} is not known; use one of {['none', *SMOOTHERS]}")
     if cfg.batch_size < 1:
         raise AdafuseError(f"batch_size must be >= 1, got {cfg.batch_size}")
     pc = cfg.people
@@ -116,12 +126,12 @@ def load_weight_net(path: str | Path | None, device: str = "cpu") -> tuple[Any, 
 
 
 def _resolve_method(cfg: InferConfig, say: Callable[[str], None]) -> tuple[str, Any]:
-    if cfg.method in ("auto", "adafuse"):
+    if cfg.method == "auto" or get_method(cfg.method).fusion == "adafuse":
         loaded = load_weight_net(cfg.weights, cfg.device)
         if loaded is not None:
-            return "adafuse", loaded
-        if cfg.method == "adafuse":
-            raise AdafuseError("method adafuse needs the fusion weight network, which is not available here "
+            return ("adafuse" if cfg.method == "auto" else cfg.method), loaded
+        if cfg.method != "auto":
+            raise AdafuseError(f"method {cfg.method} needs the fusion weight network, which is not available here "
                                "(give --weights CKPT, or use --method scorefuse)")
         say("no AdaFuse weight network available: using ScoreFuse (no training needed)")
         return "scorefuse", None
@@ -275,14 +285,23 @@ class Engine:
         self.method = method
         self.net = weight_net[0] if weight_net is not None else None
         self.fusion = _fusion_config(cfg, weight_net)
-        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed)
+        self.config = EngineConfig(cfg.triangulation_weights, cfg.ransac_threshold_px, cfg.seed, refine=cfg.refine,
+                                   swaps=cfg.swaps)
         self.device = torch.device(cfg.device)
+        self.joint_names: tuple[str, ...] | None = None
+        self.swapped = 0  # joints whose left/right labels were exchanged (EngineConfig.swaps)
+        self.swap_tested = 0  # detected joints of views the swap test saw
 
     def __call__(self, cams: Cameras, heatmaps: torch.Tensor, affine: torch.Tensor, view_mask: torch.Tensor,
                  detections: torch.Tensor | None = None) -> Reconstruction:
         d = self.device
-        return reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
-                           self.config, view_mask.to(d), None if detections is None else detections.to(d))
+        rec = reconstruct(self.method, heatmaps.to(d), affine.to(d), cams.to(device=d), self.fusion, self.net,
+                          self.config, view_mask.to(d), None if detections is None else detections.to(d),
+                          joint_names=self.joint_names)
+        if rec.swapped is not None:
+            self.swapped += int(rec.swapped.sum())
+            self.swap_tested += int(rec.usable.sum())
+        return rec
 
 
 def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, say: Callable, bar: Any
@@ -314,7 +333,8 @@ def keypoint_people(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, 
         b = e - s
         flat = raw.reshape(b * P, *raw.shape[2:])
         box, have = persons.detection_boxes(flat, sizes)
-        dets = kpio.map_to_joints(flat, seq.skeleton) if cfg.joints == "occlusion_person" else flat
+        mapped = cfg.joints == "occlusion_person" and seq.skeleton != "backbone"  # a backbone's are mapped already
+        dets = kpio.map_to_joints(flat, seq.skeleton) if mapped else flat
         kp = torch.from_numpy(dets).float()
         hout = backbone.from_frames(Frames(box, keypoints=kp))
         r = engine(run.cams, hout.heatmaps, hout.affine, have, kp[..., :2].double())
@@ -428,6 +448,79 @@ def image_frames(run: Run, cfg: InferConfig, engine: Engine, res: Results, warn:
         collect()
 
 
+def video_candidates(run: Run, cfg: InferConfig, engine: Engine, warn: Callable, progress: bool) -> KeypointSequence:
+    """Video / image mode, several people: every person the detector finds in each view -> the backbone on its
+    box -> 2D joints (the fused decoding's soft-argmax) with their heatmap maxima as confidences. These are the
+    candidates of keypoints mode, so association, tracking, selection and per-person fusion run as they do there
+    (each person's fusion on heatmaps rendered from its own 2D joints: other people's never reach it).
+
+    Returns:
+        ``KeypointSequence`` over the reader's frames up to the last of ``run.indices`` (the others hold no
+        candidate), skeleton
+        ``"backbone"`` (the joints are already ``run.joint_names``).
+    """
+    reader, backbone, detector = run.reader, run.backbone, run.detector
+    assert reader is not None and backbone is not None and detector is not None
+    V, J = len(run.names), len(run.joint_names)
+    fz = engine.fusion
+    none = np.zeros((0, J, 3))
+    n = max(run.indices) + 1 if run.indices else 0  # candidates are looked up by reader index, as keypoints' are
+    per_view: list[list[np.ndarray]] = [[none] * n for _ in range(V)]
+    last, ages = [none] * V, [np.zeros(0, int)] * V  # each view's candidates of the frame before, frames undetected
+    bar = tqdm(total=len(run.indices), desc="adafuse infer (people: detector + backbone)", unit="frame",
+               disable=not progress, file=sys.stderr)
+    with ThreadPoolExecutor(1) as reading:
+        ahead = reading.submit(reader.read, run.indices[0]) if run.indices else None
+        for t, i in enumerate(run.indices):
+            imgs = ahead.result()
+            if t + 1 < len(run.indices):
+                ahead = reading.submit(reader.read, run.indices[t + 1])
+            for v, img in enumerate(imgs):
+                if img is None:
+                    warn(v, "no readable image", t)
+                    continue
+                boxes, age = _carried_boxes(detector.detect_image(img).boxes, last[v], ages[v])
+                if not len(boxes):
+                    last[v], ages[v] = none, np.zeros(0, int)
+                    continue
+                P = len(boxes)
+                hout = backbone.from_frames(Frames(torch.from_numpy(np.asarray(boxes, np.float32))[None],
+                                                   images=torch.from_numpy(np.repeat(img[None, None], P, 1))))
+                hm = hout.heatmaps.float()
+                xy, peak, usable = soft_argmax(hm, fz.temperature, fz.window_sigmas * fz.sigma, fz.threshold)
+                xy = to_image(xy, hout.affine.to(xy.dtype))[0].double().numpy()  # (P, J, 2)
+                conf = np.where(usable[0].numpy(), peak[0].clamp(0, 1).double().numpy(), 0.0)
+                xy[conf == 0] = np.nan
+                per_view[v][i] = last[v] = np.concatenate([xy, conf[..., None]], -1)
+                ages[v] = age
+            bar.update(1)
+    bar.close()
+    return KeypointSequence(list(range(n)), per_view, list(run.names), "backbone", tuple(run.joint_names))
+
+
+# a person the detector misses in a frame keeps the box of its 2D joints of the frame before, for this many frames
+CARRY_FRAMES = 10
+
+
+def _carried_boxes(found: np.ndarray, previous: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The detector's boxes (age 0) and, for each previous candidate that no detector box overlaps (IoU < 0.3),
+    the box of its confident 2D joints grown by 30 % for the motion (age + 1, up to ``CARRY_FRAMES``).
+
+    Returns:
+        (N, 4) boxes and (N,) ages (frames since the detector last found that person).
+    """
+    found = np.asarray(found, np.float64).reshape(-1, 4)
+    if len(previous):
+        box = kpio.person_boxes(previous, 0.3)
+        keep = np.isfinite(box).all(-1) & ((previous[..., 2] > 0.3).sum(-1) >= 4) & (age < CARRY_FRAMES)
+        if len(found) and keep.any():
+            keep &= (box_iou(np.nan_to_num(box), found) < 0.3).all(1)
+        grow = 0.3 * np.maximum(box[:, 2] - box[:, 0], box[:, 3] - box[:, 1])[:, None]
+        carried = (box + np.concatenate([-grow, -grow, grow, grow], -1))[keep]
+        return np.concatenate([found, carried]), np.concatenate([np.zeros(len(found), int), age[keep] + 1])
+    return found, np.zeros(len(found), int)
+
+
 def _read_stacked(reader: Any, index: int) -> tuple[list[np.ndarray | None], np.ndarray | None]:
     """One frame of every camera and their (1, V, H, W, 3) stack (None when no image could be read)."""
     imgs = reader.read(index)
@@ -487,18 +580,16 @@ def run_inference(
         messages.append(msg)
         (log or (lambda m: tqdm.write(f"adafuse infer: {m}", file=sys.stderr)))(msg)
 
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     run = open_sources(inputs, cfg, say)
-    if run.seq is None and cfg.people.count != "1":
-        raise AdafuseError(f"people {cfg.people.count!r} needs 2D keypoints (--keypoints): video and image mode "
-                           "reconstruct one person so far")
     method, weight_net = _resolve_method(cfg, say)
     engine = Engine(method, weight_net, cfg)
+    engine.joint_names = tuple(run.joint_names)
     # --out: not inside an input, writable, no stale outputs of an earlier run (adafuse.io.outputs), before the work
     sources = [*inputs.keypoints, *inputs.videos, *([inputs.images] if inputs.images is not None else []),
                inputs.calib]
     out_dir = prepare_output_dir(inputs.out, sources)
-    t_frames = time.perf_counter()
+    t_frames, c_frames = time.perf_counter(), time.process_time()
     T, V, J = len(run.frames), len(run.names), len(run.joint_names)
     res = Results(T, V, J, run.seq is not None)
     warned: set[tuple[int, str]] = set()
@@ -509,6 +600,8 @@ def run_inference(
             tail = "; it is left out there, the run goes on" if left_out else ""
             say(f"camera {run.names[v]}: {what} (first at frame {run.frames[t]}){tail}")
 
+    if run.seq is None and cfg.people.count != "1":  # several people on images: their 2D joints first
+        run.seq = video_candidates(run, cfg, engine, warn, progress)
     bar = tqdm(total=T, desc=f"adafuse infer ({method})", unit="frame", disable=not progress, file=sys.stderr)
     plan = None
     if run.seq is not None and use_people_path(run, cfg):
@@ -518,23 +611,59 @@ def run_inference(
     else:
         image_frames(run, cfg, engine, res, warn, say, bar)
     bar.close()
-    t_finish = time.perf_counter()
+    t_finish, c_finish = time.perf_counter(), time.process_time()
     if plan is not None:
         result = finish_people(run, many, plan, cfg, method, messages, say)
     else:
         result = finish(run, res, cfg, method, messages, say)
+    if cfg.swaps:
+        result.summary["left_right_swaps"] = {"joints_swapped": engine.swapped, "joints_tested": engine.swap_tested,
+                                              "fraction": engine.swapped / max(1, engine.swap_tested)}
+        say(f"left/right swaps undone on {engine.swapped} of {engine.swap_tested} detected joints")
     result.summary["seconds"] = round(time.perf_counter() - t_start, 3)
     result.summary["config"] = config_to_dict(cfg)
     result.outputs = write_outputs(result, out_dir, run.cams, cfg, run.reader)
     # where the time went: reading the inputs, the frame loop (persons, heatmaps, engine), filter + outputs
     result.summary["timing_s"] = {"sources": round(t_frames - t_start, 3), "frames": round(t_finish - t_frames, 3),
                                   "finish": round(time.perf_counter() - t_finish, 3)}
+    # the same in CPU seconds of this process (all its threads): the figure that means something on a shared machine
+    result.summary["timing_cpu_s"] = {"sources": round(c_frames - c_start, 3), "frames": round(c_finish - c_frames, 3),
+                                      "finish": round(time.process_time() - c_finish, 3)}
     result.summary["frames_per_s"] = round(T / max(t_finish - t_frames, 1e-9), 1)
+    result.summary["frames_per_cpu_s"] = round(T / max(c_finish - c_frames, 1e-9), 1)
     result.summary["outputs"] = result.outputs
     write_json(out_dir / "summary.json", result.summary)
     if run.reader is not None:
         run.reader.close()
     return result
+
+
+def temporal_filter(points: np.ndarray, fps: float, fcfg: FilterConfig, frame_numbers: np.ndarray,
+                    say: Callable[[str], None]) -> tuple[np.ndarray, dict]:
+    """Gap filling and the configured smoother on each unbroken piece of (T, J, 3) ``points``; says where it broke.
+
+    Returns the filtered (T, J, 3) points and the summary's ``filter`` entry (pieces, breaks, unfiltered frames)."""
+    pieces, breaks = segments(points, fps, fcfg.interp_max_gap, fcfg.max_speed_m_s, frame_numbers)
+    need = min_frames(fcfg.type, fcfg.order)
+    short = [(s, e) for s, e in pieces if e - s < need]
+    left = (f"{len(short)} of {len(pieces)} piece(s) ({sum(e - s for s, e in short)} frames) are shorter than "
+            f"{need} frames and stay unfiltered" if short else "")
+    if breaks:
+        where = "; ".join(f"frame {int(frame_numbers[b.index])}: {b.detail}" for b in breaks[:3])
+        more = f" (and {len(breaks) - 3} more)" if len(breaks) > 3 else ""
+        left = f"; {left}" if left else ""
+        say(f"filter {fcfg.type}: not applied across {len(breaks)} break(s) in the sequence: {where}{more}{left}")
+    elif short:
+        say(f"filter {fcfg.type}: {left}")
+    out = points.astype(np.float64).copy()
+    for s, e in pieces:
+        out[s:e] = interpolate_gaps(points[s:e], fcfg.interp_max_gap, fcfg.interp_kind)
+    params = {"butterworth": {"cutoff": fcfg.cutoff_hz, "order": fcfg.order},
+              "one_euro": {"min_cutoff": fcfg.one_euro_min_cutoff_hz, "beta": fcfg.one_euro_beta},
+              "kalman": {"accel": fcfg.kalman_accel_m_s2, "noise": fcfg.kalman_noise_m}}[fcfg.type]
+    info = {"type": fcfg.type, "pieces": len(pieces), "unfiltered_frames": sum(e - s for s, e in short),
+            "breaks": [{"frame": int(frame_numbers[b.index]), "reason": b.reason, "detail": b.detail} for b in breaks]}
+    return smooth(out, fps, fcfg.type, pieces, **params), info
 
 
 def use_people_path(run: Run, cfg: InferConfig) -> bool:
@@ -579,10 +708,9 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     skipped = int((~res.valid.any(-1)).sum())
     if skipped:
         say(f"{skipped} of {T} frames have no triangulated joint (fewer than 2 usable cameras)")
-    final = res.points
-    if cfg.filter.type == "butterworth":
-        final = interpolate_gaps(res.points, cfg.filter.interp_max_gap, cfg.filter.interp_kind)
-        final = butterworth(final, run.fps, cfg.filter.cutoff_hz, cfg.filter.order)
+    final, filter_info = res.points, None
+    if cfg.filter.type != "none":
+        final, filter_info = temporal_filter(res.points, run.fps, cfg.filter, np.asarray(run.frames), say)
     result = InferenceResult(
         joints=final, joints_raw=res.points.copy(), valid=res.valid, n_views=res.n_views, used=res.used,
         joints_2d=res.joints_2d, confidence=res.confidence, reprojection_error=res.reprojection_error,
@@ -596,6 +724,8 @@ def finish(run: Run, res: Results, cfg: InferConfig, method: str, messages: list
     if note:
         say(note)
     result.summary = summarize(result, cfg.min_confidence)
+    if filter_info is not None:
+        result.summary["filter"] = filter_info
     return result
 
 
@@ -604,6 +734,9 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
     arguments (a config file first, then flags; every value range-checked by ``InferConfig``)."""
     cfg = load_config(args.config, InferConfig) if getattr(args, "config", None) else InferConfig()
     changes: dict[str, Any] = {}
+    for flag in ("refine", "swaps"):
+        if getattr(args, flag, False):
+            changes[flag] = True
     for key in ("method", "skeleton", "person", "min_confidence", "batch_size", "fps", "triangulation_weights",
                 "ransac_threshold_px", "world_up", "overlays", "weights", "device", "seed", "detector_every",
                 "joints", "backbone", "detector"):
@@ -625,6 +758,8 @@ def config_from_args(args: Any) -> tuple[list[tuple[str, InferenceInputs]], Infe
         fchanges["cutoff_hz"] = args.cutoff
     if getattr(args, "interp_gap", None) is not None:
         fchanges["interp_max_gap"] = args.interp_gap
+    if getattr(args, "max_speed", None) is not None:
+        fchanges["max_speed_m_s"] = args.max_speed
     if fchanges:
         changes["filter"] = dataclasses.replace(cfg.filter, **fchanges)
     pchanges: dict[str, Any] = {}

@@ -45,7 +45,8 @@ from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError, ConfigError
 from adafuse.io.keypoints import COCO_17_NAMES
 from adafuse.models.base import HeatmapOutput
-from adafuse.models.simplebaseline import MEAN, RESNETS, STD, Bottleneck, SimpleBaseline, build_network
+from adafuse.models.resnet import MEAN, RESNETS, STD, Bottleneck
+from adafuse.models.simplebaseline import SimpleBaseline, build_network
 from adafuse.models.crops import input_to_heatmap
 
 CHECKPOINT_KIND = "adafuse-imported-backbone"

@@ -191,3 +191,68 @@ def test_stats(dataset):
 def test_split_is_by_sequence_and_exact():
     seqs = generator.plan(GenerateConfig(frames=400, sequence_length=20))
     assert sum(s.split == "val" for s in seqs) == 5 and len(seqs) == 20
+
+
+def test_render_options_change_pixels_not_labels(dataset, tmp_path):
+    from adafuse.config.data import LEGACY_RENDER
+
+    root = tmp_path / "legacy"
+    generator.generate(dataclasses.replace(CFG, render=LEGACY_RENDER), root, progress=False)
+    a, b = _anns(dataset), _anns(root)
+    assert a == b  # joints, boxes and occlusion labels do not depend on how frames look
+    img = sorted(p for p in dataset.rglob("*.jpg"))[0]
+    assert img.read_bytes() != (root / img.relative_to(dataset)).read_bytes()
+
+
+def test_dataset_made_before_render_options_is_continued_as_rendered(tmp_path):
+    from adafuse.config.data import LEGACY_RENDER
+
+    root = tmp_path / "old"
+    generator.generate(dataclasses.replace(CFG, frames=4, render=LEGACY_RENDER), root, progress=False)
+    index = json.loads((root / "index.json").read_text())
+    del index["config"]["render"]  # as written before RenderConfig existed
+    (root / "index.json").write_text(json.dumps(index))
+    out = generator.generate(dataclasses.replace(CFG, frames=8), root, progress=False)  # default render: legacy kept
+    assert out["written"] == 4 and out["complete"]
+    want = tmp_path / "want"
+    generator.generate(dataclasses.replace(CFG, frames=8, render=LEGACY_RENDER), want, progress=False)
+    assert sorted(p.name for p in root.rglob("*.jpg")) == sorted(p.name for p in want.rglob("*.jpg"))
+    for p in sorted(want.rglob("*.jpg")):
+        assert p.read_bytes() == (root / p.relative_to(want)).read_bytes()
+
+
+def test_mirror_prob_mirrors_whole_sequences_and_changes_nothing_else():
+    plain = [generator.setup_sequence(CFG, s) for s in generator.plan(CFG)]
+    cfg = dataclasses.replace(CFG, frames=40, mirror_prob=0.5)
+    seqs = generator.plan(cfg)
+    mirrored = [generator.setup_sequence(cfg, s) for s in seqs]
+    names = [m.clip for m in mirrored]
+    assert 0 < sum(n.endswith("-mirrored") for n in names) < len(names)  # 10 sequences, p = 0.5
+    for a, b in zip(plain, mirrored):  # the first sequences of both: same draws apart from the mirror
+        assert b.clip.removesuffix("-mirrored") == a.clip and np.array_equal(a.times, b.times) and a.yaw == b.yaw
+        np.testing.assert_array_equal(a.cams.K, b.cams.K)
+        same = np.allclose(a.body_frames.joints, b.body_frames.joints)
+        assert same != b.clip.endswith("-mirrored")
+
+
+def test_dataset_made_before_mirror_prob_is_continued(tmp_path):
+    root = tmp_path / "old"
+    generator.generate(dataclasses.replace(CFG, frames=4), root, progress=False)
+    index = json.loads((root / "index.json").read_text())
+    del index["config"]["mirror_prob"]  # as written before the option existed
+    (root / "index.json").write_text(json.dumps(index))
+    out = generator.generate(CFG, root, progress=False)
+    assert out["written"] == 4 and out["complete"]
+    with pytest.raises(AdafuseError, match="mirror_prob"):
+        generator.generate(dataclasses.replace(CFG, frames=12, mirror_prob=0.5), root, progress=False)
+
+
+def test_mirror_prob_flag():
+    import argparse
+
+    from adafuse.data.generate.cli import config_from_args, register
+
+    parser = argparse.ArgumentParser()
+    register(parser)
+    assert config_from_args(parser.parse_args(["--out", "x", "--mirror-prob", "0.5"])).mirror_prob == 0.5
+    assert config_from_args(parser.parse_args(["--out", "x"])).mirror_prob == 0.0

@@ -85,7 +85,7 @@ def test_a_ghost_on_a_persons_rays_that_fits_far_worse_than_the_persons_views_is
     assert ghost.reprojection_error[5] > 4 * np.nanmedian(ghost.reprojection_error[:5])
 
 
-@pytest.mark.parametrize("seed, blob", [(454, False), (490, False), (271, True)])
+@pytest.mark.parametrize("seed, blob", [(454, False), (490, False), (271, True), (1736, False)])
 def test_a_true_view_paired_with_a_false_detection_goes_back_to_its_person(seed, blob):
     # found by the property: a true candidate and a false detection of another view agree best (two views always
     # agree along their epipolar lines), so the pair forms first and keeps the true view from its person, who is

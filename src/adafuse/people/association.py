@@ -290,16 +290,17 @@ class Associator:
         p90 = np.take_along_axis(s, np.clip(np.ceil(0.9 * n).astype(int) - 1, 0, None)[:, None], -1)[:, 0]
         return ~(2 * p90 > self.max_extent_m)
 
-    def _reattach(self, pts, conf, view, groups, X) -> tuple[list[list[int]], bool]:
+    def _reattach(self, pts, conf, view, groups, X, pairs: bool = False) -> tuple[list[list[int]], bool]:
         """Give free candidates to groups not seen in their view whose projection fits (one assignment per view).
 
-        A candidate of a pair may also go to a group of >= 3 views it fits (the pair is then dissolved): two views
+        With ``pairs``, a candidate of a pair may also go to a group of >= 3 views it fits (the pair is then
+        dissolved; done after re-joining, so a person split into a group and a pair is joined first): two views
         always agree along their epipolar lines, so a true view that paired with a false detection first (the
         cheapest edge) and was kept from its person by it (one candidate per view) is given back to the person
         that more views see.
         """
         taken = {n for mem in groups for n in mem}
-        pair_of = {n: g for g, mem in enumerate(groups) if len(mem) == 2 for n in mem}
+        pair_of = {n: g for g, mem in enumerate(groups) if pairs and len(mem) == 2 for n in mem}
         loose = np.array([n for n in range(len(view)) if n not in taken or n in pair_of], np.int64)
         if not len(loose) or not groups:
             return groups, False
@@ -349,6 +350,9 @@ class Associator:
         groups, changed = self._reattach(pts, conf, view, groups, X)
         groups, merged = merge_groups(groups, cost, view, self.max_px)
         if changed or merged:
+            groups, X, med = self._prune(pts, conf, view, groups)
+        groups, stolen = self._reattach(pts, conf, view, groups, X, pairs=True)
+        if stolen:
             groups, X, med = self._prune(pts, conf, view, groups)
         offsets = np.concatenate([[0], np.cumsum([len(c) for c in candidates])])
         people = []

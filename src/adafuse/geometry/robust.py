@@ -134,6 +134,14 @@ def triangulate_exclusion(
 
 
 # ---- left/right swaps -----------------------------------------------------------------------------------------------
+def _consensus(cams: Cameras, pts: Tensor, w: Tensor, threshold_px: float) -> tuple[Tensor, Tensor]:
+    """RANSAC over every view: (*, N) inlier views (0 where none) and the robust cost (px, errors capped)."""
+    t = triangulate_ransac(cams, pts, w, threshold_px=threshold_px, fallback=False)
+    n = torch.where(t.valid, t.n_views, torch.zeros_like(t.n_views))
+    err = torch.nan_to_num(t.reprojection_error.to(torch.float64), nan=threshold_px).clamp_max(threshold_px)
+    return n, torch.where(w > 0, err, torch.zeros_like(err)).sum(-2)
+
+
 def undo_swaps(
     cams: Cameras,
     points: Tensor,
@@ -185,6 +193,7 @@ def undo_swaps(
     P = a.numel()
     ab = torch.cat([a, b])  # (2P,) the paired joints: only they are triangulated
     views = torch.arange(V, device=points.device)
+    other = torch.cat([torch.arange(P, 2 * P), torch.arange(P)]).to(points.device)  # a <-> b within ab
     for _ in range(passes):
         pts = points[..., ab, :]  # (*, V, 2P, 2)
         finite = torch.isfinite(pts).all(-1)
@@ -199,6 +208,18 @@ def undo_swaps(
             ok.append(tri.valid & (tri.n_views >= 2))
         X = torch.stack(X, -3)  # (*, V, 2P, 3): view v's leave-one-out joints
         ok = torch.stack(ok, -2)  # (*, V, 2P)
+        # the whole rig's consensus with v's labels as given and with v's pair exchanged (per joint: inlier views,
+        # and the robust cost: every usable view's pixel error capped at the threshold)
+        n_keep, c_keep = _consensus(cams, pts, base, threshold_px)  # (*, 2P)
+        n_swap, c_swap = [], []
+        for v in range(V):
+            sw_pts, sw_w = pts.clone(), base.clone()
+            sw_pts[..., v, :, :] = pts[..., v, other, :]
+            sw_w[..., v, :] = base[..., v, other]
+            n, c = _consensus(cams, sw_pts, sw_w, threshold_px)
+            n_swap.append(n)
+            c_swap.append(c)
+        n_swap, c_swap = torch.stack(n_swap, -2), torch.stack(c_swap, -2)  # (*, V, 2P)
         proj = cams.to(dtype=torch.float64).project(torch.nan_to_num(X.to(torch.float64)))
         obs = pts.to(torch.float64)
         d = lambda i, k: (proj[..., i, :] - obs[..., k, :]).norm(dim=-1)  # noqa: E731
@@ -208,8 +229,13 @@ def undo_swaps(
         have = (base > 0)
         valid = have[..., A] & have[..., Bm] & ok[..., A] & ok[..., Bm]
         e_keep, e_swap = torch.nan_to_num(e_keep, nan=0.0), torch.nan_to_num(e_swap, nan=float("inf"))
-        fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px)
-        gain = torch.where(fire, e_keep - e_swap, torch.full_like(e_keep, -1.0))
+        more = (n_swap[..., A] + n_swap[..., Bm]) - (n_keep[..., A] + n_keep[..., Bm]).unsqueeze(-2)  # (*, V, P)
+        cost = c_swap[..., A] + c_swap[..., Bm]
+        drop = (c_keep[..., A] + c_keep[..., Bm]).unsqueeze(-2) - cost
+        fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px) & (more > 0) & (drop > min_px)
+        # the view whose exchange the whole rig agrees with most (more inlier views, then the lower robust cost)
+        big = 4 * V * threshold_px + 1
+        gain = torch.where(fire, more * big - cost, torch.full_like(cost, -float("inf")))
         best = gain.argmax(-2, keepdim=True)  # (*, 1, P): one view per pair and pass
         one = (views.view(V, 1) == best) & fire  # (*, V, P)
         if not bool(one.any()):

@@ -194,6 +194,7 @@ def main() -> None:
     base_cfg = EngineConfig(view_weights="confidence", ransac_threshold_px=20.0)
     pts = {v: {m: [] for m in names} for v in variants}
     fired = {v: 0 for v in variants}
+    right = {v: 0 for v in variants}  # of the joints swapped back, those that were swapped in the detections
     j2d = {"nofuse": [], "adafuse": []}  # 2D joints (swaps undone) of the fusions, for the 2D error table
     for s in range(0, args.poses, args.batch):
         sl = slice(s, s + args.batch)
@@ -210,12 +211,13 @@ def main() -> None:
                     j2d[m].append(res[m].joints_2d)
             sw = res[names[0]].swapped
             fired[vname] += 0 if sw is None else int(sw.sum())
+            right[vname] += 0 if sw is None else int((sw & swapped[sl]).sum())
     table = {v: {m: mpjpe(torch.cat(pts[v][m]), X) for m in names} for v in variants}
     det, conf = kp[..., :2], kp[..., 2]
     # the detections themselves (no heatmaps): what RANSAC gets without the 64 x 64 rendering
     det_ransac = triangulate_ransac(cams, det, conf, threshold_px=base_cfg.ransac_threshold_px)
     pairs = torch.tensor(left_right_pairs(OCCLUSION_PERSON))
-    det_u, conf_u, _ = undo_swaps(cams, det, conf, pairs, base_cfg.swap_ratio, base_cfg.swap_min_px)
+    det_u, conf_u, sw_det = undo_swaps(cams, det, conf, pairs, base_cfg.swap_ratio, base_cfg.swap_min_px)
     det_ransac_u = triangulate_ransac(cams, det_u, conf_u, threshold_px=base_cfg.ransac_threshold_px)
     extra = {"RANSAC on the detections (no heatmaps)": mpjpe(det_ransac.points, X)[0],
              "RANSAC on the detections, swaps undone": mpjpe(det_ransac_u.points, X)[0]}
@@ -249,6 +251,8 @@ def main() -> None:
         "wrong_fraction": float(wrong.float().mean()), "swapped_fraction": float(swapped.float().mean()),
         "missing_fraction": float(missing.float().mean()),
         "swaps_undone": {v: fired[v] for v in variants}, "swapped_joints": int(swapped.sum()),
+        "swaps_undone_right": {v: right[v] for v in variants},
+        "swaps_undone_on_detections": {"all": int(sw_det.sum()), "right": int((sw_det & swapped).sum())},
         "mpjpe_mm": {v: {m: table[v][m][0] for m in names} for v in variants},
         "triangulated": {v: {m: table[v][m][1] for m in names} for v in variants},
         "oracle_dlt_mm": mpjpe(oracle.points, X)[0], "oracle_pixel_optimum_mm": mpjpe(optimum.points, X)[0],
@@ -293,8 +297,11 @@ def report(r: dict, names: list[str]) -> str:
          f"- Refinement within 1 % of the pixel optimum on clean detections: "
          f"**{'met' if g['met_refine_within_1_percent'] else 'not met'}** (see below).", "",
          "## Every method", "",
-         f"Left/right swaps undone (`--swaps`): {r['swaps_undone'].get('swaps', 0)} joints "
-         f"(of {r['swapped_joints']} swapped in the detections).", "",
+         f"Left/right swaps undone (`--swaps`): {r['swaps_undone'].get('swaps', 0)} joints, "
+         f"{r['swaps_undone_right'].get('swaps', 0)} of them swapped in the detections (of {r['swapped_joints']}), "
+         f"{r['swaps_undone'].get('swaps', 0) - r['swaps_undone_right'].get('swaps', 0)} false; on the detections "
+         f"themselves {r['swaps_undone_on_detections']['all']} joints, {r['swaps_undone_on_detections']['right']} "
+         "right.", "",
          "MPJPE in mm over the joints each method triangulates (share triangulated in brackets when below 100 %):", "",
          "| method | " + " | ".join(v) + " |", "| --- |" + " --- |" * len(v)]
     for m in names:

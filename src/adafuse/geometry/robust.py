@@ -157,20 +157,25 @@ def undo_swaps(
     For a pair (a, b) (left and right knee, ...) and a view v, both joints are triangulated from the *other* views
     by RANSAC (``triangulate_ransac`` with v's weights 0, so a second swapped or wrong view among them is left out,
     where a plain DLT would be pulled by it) and projected into v. With ``e_keep`` the summed pixel distance of v's
-    a and b detections to those projections and ``e_swap`` the same with a and b exchanged, v's pair is swapped when
-    ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. Each pass swaps at most one view per pair and point (the
-    one that gains most); a pair needs both joints in v and a consensus of at least two other views.
+    a and b detections to those projections and ``e_swap`` the same with a and b exchanged, v's pair is a candidate
+    when ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. A candidate is swapped only when the whole rig agrees:
+    RANSAC over every view (v included) of a and b with v's pair exchanged must find more inlier views in all than
+    with the labels as given, and a robust cost (every usable view's pixel error, capped at ``threshold_px``) lower
+    by more than ``min_px``. On a clean scene the given labels make every view an inlier, so nothing is swapped
+    however poorly the views left over determine a leave-one-out point. Each pass swaps at most one view per pair
+    and point (the one with the most inliers gained, then the lowest cost); a pair needs both joints in v and a
+    consensus of at least two other views.
 
     Args:
         cams: cameras (*, V).
         points: (*, V, J, 2) 2D joints in image pixels with distortion, NaN = missing.
         weights: (*, V, J) DLT weights (0 = ignored; swapped with their joints) or None.
         pairs: (P, 2) int64 joint indices (``adafuse.data.joints.left_right_pairs``).
-        ratio: the swapped labelling must explain the other views this much better.
+        ratio: the swapped labelling must be this much closer to the other views' leave-one-out points.
         min_px: the kept labelling must be off by more than this (left and right seen nearly on top of each other
-            are never swapped: it would not matter).
+            are never swapped: it would not matter), and the swap must lower the whole rig's robust cost by more.
         passes: at most this many swaps per pair and point.
-        threshold_px: inlier threshold of the leave-one-out RANSAC, image pixels.
+        threshold_px: inlier threshold of the leave-one-out and the whole-rig RANSAC, image pixels.
 
     Returns:
         points (*, V, J, 2) and weights (*, V, J) with the swaps undone, and ``swapped`` (*, V, J) bool (True on

@@ -156,3 +156,24 @@ def test_undo_swaps_clean_views_and_weights_follow():
         undo_swaps(cams, x, None, torch.tensor([0, 1]))
     with pytest.raises(ShapeError, match="pairs index joints"):
         undo_swaps(cams, x, None, torch.tensor([[0, 9]]))
+
+
+def test_undo_swaps_leaves_the_seed_257_scene_alone():
+    """Reported by the property test (seed 257, V 4, nothing swapped): no swap on a clean scene."""
+    cams, X, x = _pairs_scene(257, 4)
+    fixed, _, swapped = undo_swaps(cams, x, None, PAIRS)
+    assert not swapped.any() and torch.equal(fixed, x)
+
+
+def test_undo_swaps_a_clean_view_is_not_swapped_for_a_swapped_one():
+    """Four views, view 2's pair swapped: clean view 0's leave-one-out point (from views 1, 2, 3) is pulled by view 2
+    far enough that view 0's labels look swapped (the leave-one-out rule alone swapped view 0 and left view 2); the
+    whole rig's consensus picks view 2. Found by a sweep over seeds."""
+    cams, X, x = _pairs_scene(0, 4)
+    wrong = x.clone()
+    _swap(wrong, 7, 2, 1)
+    fixed, _, swapped = undo_swaps(cams, wrong, None, PAIRS)
+    truth = torch.zeros_like(swapped)
+    truth[7, 2, [2, 3]] = True
+    assert torch.equal(swapped, truth)
+    torch.testing.assert_close(fixed, x)

@@ -159,10 +159,11 @@ def undo_swaps(
     where a plain DLT would be pulled by it) and projected into v. With ``e_keep`` the summed pixel distance of v's
     a and b detections to those projections and ``e_swap`` the same with a and b exchanged, v's pair is a candidate
     when ``e_swap < ratio * e_keep`` and ``e_keep > min_px``. A candidate is swapped only when the whole rig agrees:
-    RANSAC over every view (v included) of a and b with v's pair exchanged must find more inlier views in all than
-    with the labels as given, and a robust cost (every usable view's pixel error, capped at ``threshold_px``) lower
-    by more than ``min_px``. On a clean scene the given labels make every view an inlier, so nothing is swapped
-    however poorly the views left over determine a leave-one-out point. Each pass swaps at most one view per pair
+    RANSAC over every view (v included) of a and b with v's pair exchanged must find at least as many inlier views
+    in all as with the labels as given, and a robust cost (every usable view's pixel error, capped at
+    ``threshold_px``) lower by more than ``min_px``. On a clean scene the given labels make every view an inlier
+    at the noise level, so nothing is swapped however poorly the views left over determine a leave-one-out point
+    (a swapped view among only three others can pull that point onto the wrong side). Each pass swaps at most one view per pair
     and point (the one with the most inliers gained, then the lowest cost); a pair needs both joints in v and a
     consensus of at least two other views.
 
@@ -237,7 +238,7 @@ def undo_swaps(
         more = (n_swap[..., A] + n_swap[..., Bm]) - (n_keep[..., A] + n_keep[..., Bm]).unsqueeze(-2)  # (*, V, P)
         cost = c_swap[..., A] + c_swap[..., Bm]
         drop = (c_keep[..., A] + c_keep[..., Bm]).unsqueeze(-2) - cost
-        fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px) & (more > 0) & (drop > min_px)
+        fire = valid & (e_swap < ratio * e_keep) & (e_keep > min_px) & (more >= 0) & (drop > min_px)
         # the view whose exchange the whole rig agrees with most (more inlier views, then the lower robust cost)
         big = 4 * V * threshold_px + 1
         gain = torch.where(fire, more * big - cost, torch.full_like(cost, -float("inf")))

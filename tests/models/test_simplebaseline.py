@@ -9,7 +9,8 @@ from adafuse.models.codec import decode, encode
 from adafuse.geometry.conversions import apply_affine
 from adafuse.models.crops import crop_boxes, input_to_heatmap
 from adafuse.data.joints import OCCLUSION_PERSON_FLIP
-from adafuse.models.simplebaseline import PoseResNet, ResNet, SimpleBaseline, build_network, flip_test_heatmaps
+from adafuse.models.resnet import ResNet
+from adafuse.models.simplebaseline import PoseResNet, SimpleBaseline, build_network, flip_test_heatmaps
 from adafuse.io.checkpoint import save_atomic
 
 # Parameter counts of torchvision's resnetN minus its 1000-class fc layer (2048*1000+1000 or 512*1000+1000),

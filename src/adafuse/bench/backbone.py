@@ -1,4 +1,4 @@
-"""``adafuse bench backbone [--json] [--quick]``: per-view inference time of the two backbones.
+"""``adafuse bench backbone [--json] [--quick] [--threads N]``: per-view inference time of the two backbones.
 
 Each figure is the median over repeats of one ``Backbone.predict`` call on V views of 640 x 480 images (crop,
 network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBaseline at its shipped CPU setting
@@ -6,6 +6,15 @@ network, heatmap mapping: everything a pipeline pays), divided by V. SimpleBasel
 does not depend on them), without the test-time flip, and the shipped setting with it (an option: the crops and
 their mirror images in one batch, ``simplebaseline_flip_ms_per_view``); BlazePose full (and lite/heavy when cached)
 through ai-edge-litert. The goal is the pretrained model at <= 30 ms per view on this 2-core CPU.
+
+Candidates for a 64 x 64 heatmap backbone from 256 px crops (issue 16; not with ``--quick``), random weights:
+``candidate_<name>_ms_per_view`` for each of ``CANDIDATES`` (the goal there: <= 25 ms per view for the shipped one),
+``candidate_<name>_cpu_ms_per_view`` the same in CPU time (robust to other load on a shared CPU), and
+``candidate_<name>_train_cpu_ms_per_crop``: the CPU time of one training step (forward, MSE on 64 x 64 targets, backward, Adam) on a
+batch of ``TRAIN_BATCH`` crops, divided by the batch: what a CPU-hour of training buys. ``hr64_candidate`` names the
+one ``configs/backbone-hr64-stage1.toml`` trains, with its ``hr64_ms_per_view``, ``hr64_cpu_ms_per_view`` and
+``hr64_meets_goal`` (CPU time <= ``GOAL_HR64_MS``: the wall time on a shared CPU includes other processes' share).
+Single-threaded figures: ``adafuse bench backbone --json --threads 1`` (``threads`` in the output says which).
 
 ONNX backbones through onnxruntime (``adafuse.models.onnx``; skipped with a note without ``adafuse[onnx]``), random
 weights, exported here: the shipped SimpleBaseline setting (``onnx_simplebaseline_ms_per_view``, and its ratio to
@@ -25,15 +34,61 @@ import time
 import torch
 
 GOAL_MS = 30.0
+GOAL_HR64_MS = 25.0
+
+# name -> ModelConfig fields, all at 256 px crops -> 64 x 64 heatmaps
+CANDIDATES: dict[str, dict] = {
+    "simplebaseline_r18": dict(arch="simplebaseline", depth=18, width=64, deconv_channels=256),
+    "simplebaseline_r18_w32": dict(arch="simplebaseline", depth=18, width=32, deconv_channels=128),
+    "fpn_r18": dict(arch="fpn", trunk="resnet", depth=18, width=64, decoder_channels=64),
+    "fpn_r18_w32": dict(arch="fpn", trunk="resnet", depth=18, width=32, decoder_channels=64),
+    "fpn_r18_w32_c32": dict(arch="fpn", trunk="resnet", depth=18, width=32, decoder_channels=32),
+    "fpn_mobilenet": dict(arch="fpn", trunk="mobilenet", width=32, decoder_channels=64),
+    "fpn_mobilenet_c32": dict(arch="fpn", trunk="mobilenet", width=32, decoder_channels=32),
+}
+
+# the candidate configs/backbone-hr64-stage{1,2}.toml train (tests/bench check that they agree)
+HR64_CANDIDATE = "simplebaseline_r18_w32"
+
+TRAIN_BATCH = 8
 
 
-def _time(fn, repeats: int) -> float:
+def train_step_ms(net, repeats: int) -> float:
+    """Median CPU ms of one training step of ``net`` on ``TRAIN_BATCH`` random 256 x 256 crops (train mode)."""
+    net.train()
+    opt = torch.optim.Adam(net.parameters(), 1e-3)
+    x = torch.rand(TRAIN_BATCH, 3, 256, 256)
+    target = torch.rand(TRAIN_BATCH, net.head.out_channels, 64, 64)
+
+    def step():
+        opt.zero_grad()
+        loss = ((net(x) - target) ** 2).mean()
+        loss.backward()
+        opt.step()
+
+    ms = _time(step, repeats, time.process_time)
+    net.eval()
+    return ms
+
+
+def candidate_network(name: str):
+    """The random-weight network of candidate ``name`` (``CANDIDATES``), in eval mode."""
+    from adafuse.config.backbone import BackboneConfig, ModelConfig
+    from adafuse.models.simplebaseline import build_network
+
+    cfg = BackboneConfig(model=ModelConfig(num_joints=15, **CANDIDATES[name]))
+    return build_network(cfg).eval()
+
+
+def _time(fn, repeats: int, clock=time.perf_counter) -> float:
+    """Median ms of ``fn()`` after one warm-up call; ``clock=time.process_time`` measures this process's CPU time
+    (all its threads), which other processes on a shared CPU do not inflate."""
     fn()  # warm-up (allocations, XNNPACK delegate)
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times) * 1000
 
 
@@ -60,6 +115,20 @@ def run(args: argparse.Namespace) -> dict:
             flip = SimpleBaseline(net, (size, size), flip_test=True)
             out["simplebaseline_flip_ms_per_view"] = _time(lambda: flip.predict(images, boxes), repeats) / V
             out["ratio_flip_to_plain"] = out["simplebaseline_flip_ms_per_view"] / out[f"{key}_ms_per_view"]
+    if not quick:
+        out["goal_hr64_ms_per_view"] = GOAL_HR64_MS
+        for name in CANDIDATES:
+            bb = SimpleBaseline(candidate_network(name), (256, 256), flip_test=False)
+            out[f"candidate_{name}_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats) / V
+            out[f"candidate_{name}_cpu_ms_per_view"] = _time(lambda: bb.predict(images, boxes), repeats,
+                                                              time.process_time) / V
+            out[f"candidate_{name}_params_m"] = sum(p.numel() for p in bb.net.parameters()) / 1e6
+            out[f"candidate_{name}_train_cpu_ms_per_crop"] = train_step_ms(bb.net, max(2, repeats // 3)) / TRAIN_BATCH
+        out["hr64_candidate"] = HR64_CANDIDATE
+        out["hr64_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_ms_per_view"]
+        out["hr64_cpu_ms_per_view"] = out[f"candidate_{HR64_CANDIDATE}_cpu_ms_per_view"]
+        # judged on CPU time: on a shared CPU the wall time also counts the other processes' share of the cores
+        out["hr64_meets_goal"] = out["hr64_cpu_ms_per_view"] <= GOAL_HR64_MS
     for variant in ("full", "lite", "heavy"):
         name = f"blazepose-{variant}"
         if store.status(name) != "ok":

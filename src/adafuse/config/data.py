@@ -102,6 +102,29 @@ class SceneConfig(Checked):
 
 
 @dataclass(frozen=True)
+class RenderConfig(Checked):
+    """How the frames look (never what is annotated: joints, boxes, depth and occlusion labels do not depend on it).
+
+    Attributes:
+        msaa: multisample anti-aliasing samples for the RGB image (0: off). Depth and object ids are always
+            rendered without it, so occlusion labels are the same either way.
+        left_right_marks: different colours on the person's left and right side (shoes, sleeves, trouser legs)
+            and a front marker (a chest patch, dark eyes), so a network can tell left from right and front from
+            back.
+        lighting: ``varied`` (a tinted key light of random strength, a fill light and camera-side light drawn per
+            sequence) or ``fixed`` (one white key light, as datasets made before these options).
+    """
+
+    msaa: int = limit(4, ge=0, le=16)
+    left_right_marks: bool = True
+    lighting: str = limit("varied", choices=("varied", "fixed"))
+
+
+# Datasets made before RenderConfig existed (their index.json has no "render" key) were rendered like this.
+LEGACY_RENDER = RenderConfig(msaa=0, left_right_marks=False, lighting="fixed")
+
+
+@dataclass(frozen=True)
 class GenerateConfig(Checked):
     """``adafuse generate`` settings.
 
@@ -116,10 +139,14 @@ class GenerateConfig(Checked):
             from its own depth by more than this (the paper's 0.30 m).
         val_fraction: fraction of the sequences put in the validation split (by sequence).
         person_offset: metres; uniform +- horizontal offset of the person's mean position from the rig centre.
+        mirror_prob: per sequence, the probability of playing its clip mirrored (``motion.mirror_frames``: the
+            left limbs do what the right ones did), doubling the motions; 0 draws nothing, so datasets made
+            before this option are continued unchanged.
         jpeg_quality: 0-100.
         depth: also write depth maps (16-bit PNG, millimetres).
         rig: the camera rig.
         scene: the room and occluders.
+        render: how the frames look (anti-aliasing, left/right marks, lighting).
     """
 
     seed: int = limit(0, ge=0)
@@ -131,10 +158,12 @@ class GenerateConfig(Checked):
     occlusion_threshold: float = limit(0.30, gt=0)
     val_fraction: float = limit(0.25, ge=0, le=1)
     person_offset: float = limit(0.25, ge=0)
+    mirror_prob: float = limit(0.0, ge=0, le=1)
     jpeg_quality: int = limit(90, ge=0, le=100)
     depth: bool = False
     rig: RigConfig = field(default_factory=RigConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
 
     def __post_init__(self) -> None:
         super().__post_init__()

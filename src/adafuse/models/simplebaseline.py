@@ -1,6 +1,7 @@
 """SimpleBaseline (Xiao et al. 2018), the paper's 2D backbone: a ResNet, three 4x4 stride-2 deconvolutions, a 1x1
 head giving one heatmap per joint (stride 4: a 256 x 256 crop gives 64 x 64 heatmaps). Randomly initialised; the
-ResNet is written here (torchvision is not used), with an optional width multiplier for small CPU models.
+ResNet trunk is ``adafuse.models.resnet.ResNet`` (written here, torchvision is not used), with an optional width
+multiplier for small CPU models.
 """
 
 from __future__ import annotations
@@ -15,105 +16,9 @@ from adafuse.data.joints import OCCLUSION_PERSON, flip_permutation
 from adafuse.errors import ConfigError, MissingDependencyError
 from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.crops import crop_boxes, input_to_heatmap
+from adafuse.models.resnet import MEAN, STD, ResNet
 
 SHIPPED_CHECKPOINT = Path(__file__).resolve().parents[1] / "assets" / "backbone-cpu" / "model.pt"
-
-# ImageNet statistics (the usual input normalisation; kept although the network is trained from scratch).
-MEAN = (0.485, 0.456, 0.406)
-STD = (0.229, 0.224, 0.225)
-
-
-class BasicBlock(nn.Module):
-    expansion = 1
-
-    def __init__(self, cin: int, planes: int, stride: int = 1) -> None:
-        super().__init__()
-        self.conv1 = nn.Conv2d(cin, planes, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=True)
-        self.down = None
-        if stride != 1 or cin != planes:
-            self.down = nn.Sequential(nn.Conv2d(cin, planes, 1, stride, bias=False), nn.BatchNorm2d(planes))
-
-    def forward(self, x: Tensor) -> Tensor:
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        return self.relu(out + (x if self.down is None else self.down(x)))
-
-
-class Bottleneck(nn.Module):
-    expansion = 4
-
-    def __init__(self, cin: int, planes: int, stride: int = 1) -> None:
-        super().__init__()
-        cout = planes * self.expansion
-        self.conv1 = nn.Conv2d(cin, planes, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.conv2 = nn.Conv2d(planes, planes, 3, stride, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.conv3 = nn.Conv2d(planes, cout, 1, bias=False)
-        self.bn3 = nn.BatchNorm2d(cout)
-        self.relu = nn.ReLU(inplace=True)
-        self.down = None
-        if stride != 1 or cin != cout:
-            self.down = nn.Sequential(nn.Conv2d(cin, cout, 1, stride, bias=False), nn.BatchNorm2d(cout))
-
-    def forward(self, x: Tensor) -> Tensor:
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.relu(self.bn2(self.conv2(out)))
-        out = self.bn3(self.conv3(out))
-        return self.relu(out + (x if self.down is None else self.down(x)))
-
-
-RESNETS: dict[int, tuple[type[nn.Module], tuple[int, int, int, int]]] = {
-    18: (BasicBlock, (2, 2, 2, 2)),
-    34: (BasicBlock, (3, 4, 6, 3)),
-    50: (Bottleneck, (3, 4, 6, 3)),
-    101: (Bottleneck, (3, 4, 23, 3)),
-    152: (Bottleneck, (3, 8, 36, 3)),
-}
-
-
-class ResNet(nn.Module):
-    """ResNet trunk (no pooling head): (N, 3, H, W) -> (N, C, H/32, W/32), C = 8 * width * expansion."""
-
-    def __init__(self, depth: int = 50, width: int = 64) -> None:
-        super().__init__()
-        if depth not in RESNETS:
-            raise ConfigError(f"model.depth must be one of {sorted(RESNETS)}, got {depth!r}")
-        if width < 4:
-            raise ConfigError(f"model.width must be >= 4, got {width!r}")
-        block, layers = RESNETS[depth]
-        self.stem = nn.Sequential(
-            nn.Conv2d(3, width, 7, 2, 3, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
-        )
-        stages, cin = [], width
-        for i, n in enumerate(layers):
-            planes = width * 2**i
-            blocks = []
-            for b in range(n):
-                blocks.append(block(cin, planes, 2 if (b == 0 and i > 0) else 1))
-                cin = planes * block.expansion
-            stages.append(nn.Sequential(*blocks))
-        self.stages = nn.Sequential(*stages)
-        self.out_channels = cin
-        for m in self.modules():
-            if isinstance(m, nn.Conv2d):
-                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
-            elif isinstance(m, nn.BatchNorm2d):
-                nn.init.ones_(m.weight)
-                nn.init.zeros_(m.bias)
-        for m in self.modules():  # zero-init the last BN of each residual branch: trains faster from scratch
-            if isinstance(m, Bottleneck):
-                nn.init.zeros_(m.bn3.weight)
-            elif isinstance(m, BasicBlock):
-                nn.init.zeros_(m.bn2.weight)
-
-    def forward(self, x: Tensor) -> Tensor:
-        return self.stages(self.stem(x))
-
 
 class PoseResNet(nn.Module):
     """SimpleBaseline network: (N, 3, H, W) float crops in [0, 1] -> (N, J, H/4, W/4) heatmaps.
@@ -178,7 +83,8 @@ def flip_test_heatmaps(net: nn.Module, crops: Tensor, flip_index: Sequence[int])
 
 
 class SimpleBaseline(Backbone):
-    """``Backbone`` around a ``PoseResNet``: crops each view by its box, runs the network, returns the affines.
+    """``Backbone`` around a heatmap network (``PoseResNet`` or ``PoseFPN``: ``net.head`` its last conv, ``net.stride``
+    its heatmap stride): crops each view by its box, runs the network, returns the affines.
 
     Args:
         net: the network (eval mode is set by ``predict``).
@@ -191,7 +97,7 @@ class SimpleBaseline(Backbone):
             NoFuse's 3D error grows (docs/backbones.md).
     """
 
-    def __init__(self, net: PoseResNet, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
+    def __init__(self, net: nn.Module, input_size: Sequence[int] = (256, 256), padding: float = 1.25,
                  joint_names: Sequence[str] = OCCLUSION_PERSON, batch_size: int = 64, flip_test: bool = False) -> None:
         self.net = net
         if len(joint_names) != net.head.out_channels:
@@ -242,7 +148,12 @@ class SimpleBaseline(Backbone):
         return HeatmapOutput(hm.unflatten(0, (B, V)), affine)
 
 
-def build_network(cfg) -> PoseResNet:
-    """The ``PoseResNet`` of a ``BackboneConfig``."""
+def build_network(cfg) -> nn.Module:
+    """The network of a ``BackboneConfig``: ``PoseResNet`` (``model.arch = "simplebaseline"``) or
+    ``adafuse.models.fpn.PoseFPN`` (``"fpn"``); both map (N, 3, H, W) crops to (N, J, H/stride, W/stride)."""
     m = cfg.model
+    if m.arch == "fpn":
+        from adafuse.models.fpn import PoseFPN
+
+        return PoseFPN(m.trunk, m.num_joints, m.depth, m.width, m.decoder_channels)
     return PoseResNet(m.depth, m.num_joints, m.width, m.deconv_channels, m.num_deconv)

@@ -51,6 +51,14 @@ def cloth_color(rng: np.random.Generator) -> np.ndarray:
     return np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.2, 0.9), rng.uniform(0.2, 0.9)))
 
 
+def side_color(color: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """(3,) a colour clearly unlike ``color`` (3,) in [0, 1]: hue turned by a third to two thirds of the circle,
+    saturated and not dark, so the left side of a body stands out from its right side."""
+    h, _, v = colorsys.rgb_to_hsv(*np.clip(color, 0, 1))
+    return np.array(colorsys.hsv_to_rgb((h + rng.uniform(1 / 3, 2 / 3)) % 1.0, rng.uniform(0.55, 0.95),
+                                        float(np.clip(v + rng.uniform(0.2, 0.4) * (1 if v < 0.5 else -1), 0.3, 0.95))))
+
+
 def _local(pose: Pose, link: str, offset) -> np.ndarray:
     p, r = pose.link(link)
     return p + np.einsum("nij,j->ni", r, np.asarray(offset, dtype=np.float64) * SCALE)
@@ -63,19 +71,25 @@ class CapsuleBody:
     of a joint is a few centimetres away: within the 0.30 m occlusion threshold).
     """
 
-    def __init__(self, rng: np.random.Generator, index: int = 0):
+    def __init__(self, rng: np.random.Generator, index: int = 0, marks: bool = False):
         self.name = f"capsule{index:03d}"
         self.thick = rng.uniform(0.85, 1.25)
         self.limb = rng.uniform(0.85, 1.15)
         skin, shirt, pants, shoes = skin_color(rng), cloth_color(rng), cloth_color(rng), cloth_color(rng) * 0.5
         self.short_sleeves = rng.uniform() < 0.5
         self.colors = dict(skin=skin, shirt=shirt, pants=pants, shoes=shoes)
+        # left/right marks (drawn last, so the other choices stay those of an unmarked body): the left shoe,
+        # upper arm and thigh in other colours
+        self.left = dict(self.colors)
+        if marks:
+            self.left.update(shoes=side_color(shoes, rng), shirt=side_color(shirt, rng), pants=side_color(pants, rng))
 
     def frames(self, pose: Pose) -> BodyFrames:
         j = pose.joints15()
         head = _local(pose, "neck", (0.0, 0.7, 0.0))
-        c = self.colors
+        c, cl = self.colors, self.left
         arm = c["skin"] if self.short_sleeves else c["shirt"]
+        arm_l = c["skin"] if self.short_sleeves else cl["shirt"]
         hand = {s: _local(pose, f"{s}_wrist", (0.0, -0.2, 0.0)) for s in ("right", "left")}
         heel = {s: _local(pose, f"{s}_ankle", (-0.15, -0.1, 0.0)) for s in ("right", "left")}
         toe = {s: _local(pose, f"{s}_ankle", (0.5, -0.1, 0.0)) for s in ("right", "left")}
@@ -88,12 +102,12 @@ class CapsuleBody:
             (j[:, 9], j[:, 12], 0.055 * t, c["shirt"]),  # shoulders
             (j[:, 8], head, 0.045 * t, c["skin"]),  # neck
             (head, head, 0.1 * np.ones(1), c["skin"]),  # head
-            (j[:, 1], j[:, 2], 0.07 * t * lm, c["pants"]), (j[:, 4], j[:, 5], 0.07 * t * lm, c["pants"]),
+            (j[:, 1], j[:, 2], 0.07 * t * lm, c["pants"]), (j[:, 4], j[:, 5], 0.07 * t * lm, cl["pants"]),
             (j[:, 2], j[:, 3], 0.052 * t * lm, c["pants"]), (j[:, 5], j[:, 6], 0.052 * t * lm, c["pants"]),
             (heel["right"], toe["right"], 0.03 * np.ones(1), c["shoes"]),
-            (heel["left"], toe["left"], 0.03 * np.ones(1), c["shoes"]),
-            (j[:, 12], j[:, 13], 0.045 * t * lm, c["shirt"]), (j[:, 9], j[:, 10], 0.045 * t * lm, c["shirt"]),
-            (j[:, 13], j[:, 14], 0.037 * t * lm, arm), (j[:, 10], j[:, 11], 0.037 * t * lm, arm),
+            (heel["left"], toe["left"], 0.03 * np.ones(1), cl["shoes"]),
+            (j[:, 12], j[:, 13], 0.045 * t * lm, c["shirt"]), (j[:, 9], j[:, 10], 0.045 * t * lm, cl["shirt"]),
+            (j[:, 13], j[:, 14], 0.037 * t * lm, arm), (j[:, 10], j[:, 11], 0.037 * t * lm, arm_l),
             (hand["right"], hand["right"], 0.042 * np.ones(1), c["skin"]),
             (hand["left"], hand["left"], 0.042 * np.ones(1), c["skin"]),
         ]

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from adafuse.config.base import config_to_dict
-from adafuse.config.data import GenerateConfig
+from adafuse.config.data import LEGACY_RENDER, GenerateConfig, RenderConfig
 from adafuse.data.joints import OCCLUSION_PERSON
 from adafuse.errors import AdafuseError
 from adafuse.io.atomic import write_bytes_atomic
@@ -35,18 +35,19 @@ from .body import Body, CapsuleBody
 from .mesh import PERSON_ID, Mesh
 from .mesh_body import MeshBody
 from .rigs import RigCameras, make_rig, project
+from .render import random_lighting
 from .scene import make_scene
 
 FORMAT = "adafuse-synthetic/1"
 
 
 # ---- files ---------------------------------------------------------------------------------------------------------
-def make_body(kind: str, rng: np.random.Generator, index: int = 0) -> Body:
-    """A random body of ``kind`` (``capsule`` or ``mesh``)."""
+def make_body(kind: str, rng: np.random.Generator, index: int = 0, marks: bool = False) -> Body:
+    """A random body of ``kind`` (``capsule`` or ``mesh``); ``marks``: left/right colours and a front marker."""
     if kind == "capsule":
-        return CapsuleBody(rng, index)
+        return CapsuleBody(rng, index, marks)
     if kind == "mesh":
-        return MeshBody(rng, index)
+        return MeshBody(rng, index, marks=marks)
     raise ValueError(f"body must be 'capsule' or 'mesh', got {kind!r}")
 
 
@@ -117,19 +118,25 @@ def setup_sequence(cfg: GenerateConfig, seq: SequencePlan) -> SequenceSetup:
     offset = rng.uniform(-cfg.person_offset, cfg.person_offset, 2)
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    full = motion.forward_kinematics(motion.sample_frames(clip, times))
+    frames = motion.sample_frames(clip, times)
+    # its own stream, drawn only when enabled: the other draws, and datasets without mirroring, stay as they were
+    mirrored = cfg.mirror_prob > 0 and np.random.default_rng((cfg.seed, seq.index, 4)).uniform() < cfg.mirror_prob
+    if mirrored:
+        frames = motion.mirror_frames(frames)
+    full = motion.forward_kinematics(frames)
     mean_xy = (full.positions[:, 0] @ R.T)[:, :2].mean(0)
     t = np.array([offset[0] - mean_xy[0], offset[1] - mean_xy[1], -motion.clip_floor_offset(clip_name)])
     # the full-length sequence always, so a shorter last sequence is a prefix of it (same scene and body)
     pose = full.transformed(R, t)
-    body = make_body(cfg.body, np.random.default_rng((cfg.seed, seq.index, 1)), seq.index)
+    body = make_body(cfg.body, np.random.default_rng((cfg.seed, seq.index, 1)), seq.index, cfg.render.left_right_marks)
     body_frames = body.frames(pose)
     center = np.zeros(3)
     cams = make_rig(cfg.rig, cfg.size, np.random.default_rng((cfg.seed, seq.index, 2)), center)
     pts = body_frames.points(step=3)
     scene = make_scene(cfg.scene, np.random.default_rng((cfg.seed, seq.index, 3)), pts[..., :2].reshape(-1, 2),
                        cams.centers, np.array([offset[0], offset[1], 0.0]))
-    return SequenceSetup(clip_name, times, yaw, offset, cams, body_frames, scene, center)
+    action = f"{clip_name}-mirrored" if mirrored else clip_name  # the annotations' "action"
+    return SequenceSetup(action, times, yaw, offset, cams, body_frames, scene, center)
 
 
 # ---- labels --------------------------------------------------------------------------------------------------------
@@ -206,11 +213,13 @@ def render_sequence(cfg: GenerateConfig, seq: SequencePlan, root: Path, renderer
     st = setup_sequence(cfg, seq)
     cams = st.cams
     names = cams.names
+    light = None if cfg.render.lighting == "fixed" else random_lighting(
+        np.random.default_rng((cfg.seed, seq.index, 101)), st.scene.light_dir, st.scene.ambient)
     for k in todo:
         f = seq.first_frame + k
         body_mesh = st.body_frames.mesh(k)
         renderer.upload(Mesh.concat([st.scene.mesh, body_mesh]))
-        rgb, depth, ids = renderer.render(cams, st.scene.light_dir, st.scene.ambient)
+        rgb, depth, ids = renderer.render(cams, st.scene.light_dir, st.scene.ambient, light)
         joints = st.body_frames.joints[k]
         j2d, jc = project(cams, joints)
         in_image, occluded, dsample = occlusion_labels(j2d, jc, depth, cfg.occlusion_threshold)
@@ -293,13 +302,13 @@ def write_index(root: Path, cfg: GenerateConfig, seqs: list[SequencePlan], compl
     write_json_atomic(Path(root) / "index.json", index)
 
 
-def _init_worker(width: int, height: int) -> None:
+def _init_worker(width: int, height: int, msaa: int = 0) -> None:
     os.environ.setdefault("LP_NUM_THREADS", "1")
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     from .render import Renderer
 
     global _WORKER_RENDERER
-    _WORKER_RENDERER = Renderer(width, height)
+    _WORKER_RENDERER = Renderer(width, height, msaa=msaa)
 
 
 _WORKER_RENDERER = None
@@ -329,6 +338,10 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         old = json.loads(idx_path.read_text())
         old_cfg = dict(old.get("config", {}))
         old_cfg.pop("frames", None)
+        old_cfg.setdefault("mirror_prob", 0.0)  # made before the option: not mirrored
+        if "render" not in old_cfg and cfg.render == RenderConfig():  # made before render options: continue it as rendered
+            cfg = dataclasses.replace(cfg, render=LEGACY_RENDER)
+            old_cfg["render"] = config_to_dict(LEGACY_RENDER)
         new_cfg = _config_key(cfg)
         if old_cfg != new_cfg:
             diff = sorted(k for k in set(old_cfg) | set(new_cfg) if old_cfg.get(k) != new_cfg.get(k))
@@ -355,7 +368,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         # Interruption test: stop part-way through a sequence.
         from .render import Renderer
 
-        renderer = Renderer(W, H)
+        renderer = Renderer(W, H, msaa=cfg.render.msaa)
         for s in todo:
             if written >= max_frames:
                 break
@@ -365,7 +378,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
             bar.update(n)
         renderer.release()
     elif workers <= 1:
-        _init_worker(W, H)
+        _init_worker(W, H, cfg.render.msaa)
         for s in todo:
             n = render_sequence(cfg, s, root, _WORKER_RENDERER)
             written += n
@@ -374,7 +387,7 @@ def generate(cfg: GenerateConfig, root: str | Path, workers: int = 1, overwrite:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(W, H)) as pool:
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(W, H, cfg.render.msaa)) as pool:
             for n in pool.imap_unordered(_work, [(cfg, s, str(root)) for s in todo]):
                 written += n
                 bar.update(n)

@@ -6,21 +6,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 
+from adafuse.bench.infer import BODY_25B_REST  # noqa: F401 - the rest pose the infer tests share
 from adafuse.data.generate.rigs import look_at
 from adafuse.geometry.camera import Cameras
 from adafuse.io.keypoints import write_openpose_json as write_openpose
 
 # BODY_25B keypoints of a standing person facing +y (z up, metres); the person's left is -x.
-BODY_25B_REST = np.array([
-    [0.00, 0.10, 1.62], [-0.03, 0.08, 1.66], [0.03, 0.08, 1.66], [-0.07, 0.02, 1.64], [0.07, 0.02, 1.64],
-    [-0.18, 0.00, 1.42], [0.18, 0.00, 1.42], [-0.22, 0.02, 1.15], [0.22, 0.02, 1.15], [-0.24, 0.08, 0.90],
-    [0.24, 0.08, 0.90], [-0.10, 0.00, 0.92], [0.10, 0.00, 0.92], [-0.11, 0.03, 0.50], [0.11, 0.03, 0.50],
-    [-0.12, 0.00, 0.08], [0.12, 0.00, 0.08], [0.00, 0.00, 1.45], [0.00, 0.02, 1.75], [-0.13, 0.15, 0.02],
-    [-0.17, 0.12, 0.02], [-0.12, -0.05, 0.03], [0.13, 0.15, 0.02], [0.17, 0.12, 0.02], [0.12, -0.05, 0.03],
-])
 
 
 def make_cameras(n: int = 4, radius: float = 3.5, size: int = 1000, f: float = 900.0) -> Cameras:
@@ -104,3 +99,14 @@ def build_rig(tmp_path: Path, frames: int = 10, distractor_view: int | None = 0,
             write_openpose(d / f"cam{v + 1:02d}.{f:04d}.json", people)
     calib = write_pose2sim_toml(tmp_path / "Calib.toml", cams)
     return Rig(cams, calib, pose, world, kp, T)
+
+
+def write_frame_images(root, cams, frames):
+    """One image folder per camera; pixel (0, 0) tells the stand-ins the frame (blue) and the view (green)."""
+    for v, name in enumerate(cams.names):
+        d = root / name.replace("_", "")
+        d.mkdir(parents=True)
+        for t in range(frames):
+            img = np.full((1000, 1000, 3), 90, np.uint8)
+            img[0, 0] = (t, v, 0)  # BGR on disk: frame in blue, view in green
+            cv2.imwrite(str(d / f"{t:03d}.png"), img)

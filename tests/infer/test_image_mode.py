@@ -14,7 +14,7 @@ from adafuse.io.keypoints import mapping_matrix  # noqa: E402
 from adafuse.models.keypoints import box_affine, keypoints_to_heatmaps  # noqa: E402
 from adafuse.models.base import Backbone, HeatmapOutput  # noqa: E402
 
-from infer_rig import BODY_25B_REST, make_cameras, write_pose2sim_toml  # noqa: E402
+from infer_rig import BODY_25B_REST, make_cameras, write_frame_images, write_pose2sim_toml  # noqa: E402
 
 T = 5
 
@@ -26,16 +26,6 @@ def scene():
     joints = np.einsum("jk,tkc->tjc", mapping_matrix("BODY_25B"), world)  # (T, 15, 3)
     uv = cams.project(torch.from_numpy(joints).unsqueeze(1).expand(T, 4, 15, 3))  # (T, V, 15, 2)
     return cams, joints, uv
-
-
-def write_images(root, cams):
-    for v, name in enumerate(cams.names):
-        d = root / name.replace("_", "")
-        d.mkdir(parents=True)
-        for t in range(T):
-            img = np.full((1000, 1000, 3), 90, np.uint8)
-            img[0, 0] = (t, v, 0)  # BGR on disk: frame in blue, view in green
-            cv2.imwrite(str(d / f"{t:03d}.png"), img)
 
 
 class FakeDetector:
@@ -72,7 +62,7 @@ class FakeBackbone(Backbone):
 
 def test_image_mode_tracks_the_person_from_the_previous_pose(tmp_path, monkeypatch):
     cams, joints, uv = scene()
-    write_images(tmp_path / "images", cams)
+    write_frame_images(tmp_path / "images", cams, T)
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     det, bb = FakeDetector(uv), FakeBackbone(uv)
     monkeypatch.setattr(pipeline, "_load_detector", lambda cfg: det)

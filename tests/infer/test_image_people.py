@@ -2,7 +2,6 @@
 in keypoints mode -> one reconstruction per person (stand-in detector and backbone; the real ones need fetched
 model files)."""
 
-import cv2
 import numpy as np
 import torch
 
@@ -14,7 +13,7 @@ from adafuse.models.base import Backbone, HeatmapOutput
 from adafuse.models.detector import Detections
 from adafuse.models.keypoints import box_affine, keypoints_to_heatmaps
 
-from infer_rig import BODY_25B_REST, make_cameras, write_pose2sim_toml
+from infer_rig import BODY_25B_REST, make_cameras, write_frame_images, write_pose2sim_toml
 
 T = 6
 
@@ -25,16 +24,6 @@ def two_people():
     walk = BODY_25B_REST[None] + np.stack([0.05 * t - 0.6, 0 * t, 0 * t], -1)[:, None]
     still = np.repeat(BODY_25B_REST[None] + np.array([0.7, 0.6, 0.0]), T, 0)
     return np.stack([np.einsum("jk,tkc->tjc", mapping_matrix("BODY_25B"), w) for w in (walk, still)], 1)
-
-
-def write_images(root, cams):
-    for v, name in enumerate(cams.names):
-        d = root / name.replace("_", "")
-        d.mkdir(parents=True)
-        for t in range(T):
-            img = np.full((1000, 1000, 3), 90, np.uint8)
-            img[0, 0] = (t, v, 0)  # BGR on disk: frame in blue, view in green
-            cv2.imwrite(str(d / f"{t:03d}.png"), img)
 
 
 class Detector:
@@ -76,7 +65,7 @@ def test_image_mode_reconstructs_each_person_from_its_own_boxes(tmp_path, monkey
     world = two_people()
     uv = cams.project(torch.from_numpy(world).unsqueeze(1).expand(T, 4, 2, 15, 3).reshape(T, 4, 30, 3))
     uv = uv.reshape(T, 4, 2, 15, 2)
-    write_images(tmp_path / "images", cams)
+    write_frame_images(tmp_path / "images", cams, T)
     calib = write_pose2sim_toml(tmp_path / "calib.toml", cams)
     monkeypatch.setattr(pipeline, "_load_detector", lambda *a, **k: Detector(uv))
     monkeypatch.setattr(pipeline, "_load_backbone", lambda *a, **k: PersonBackbone(uv))

@@ -35,8 +35,7 @@ import torch
 
 from adafuse.config.infer import InferConfig
 from adafuse.geometry.camera import Cameras, look_at
-from adafuse.io.calibration import save_calibration
-from adafuse.io.keypoints import write_openpose_json
+from adafuse.io.project import write_openpose_trial
 
 # BODY_25B keypoints of a standing person facing +y (z up, metres); the person's left is -x.
 BODY_25B_REST = np.array([
@@ -100,15 +99,8 @@ def make_recording(root: Path, frames: int = 300, views: int = 6, seed: int = 0)
     conf[rng.random(conf.shape) < 0.05] = 0.0
     kp = np.concatenate([uv, conf[..., None]], -1)
     kp[conf == 0] = 0.0
-    root.mkdir(parents=True, exist_ok=True)
-    calib = root / "calib.toml"
-    save_calibration(cams, calib)
-    for v, name in enumerate(cams.names):
-        d = root / "pose" / f"{name}_json"
-        d.mkdir(parents=True, exist_ok=True)
-        for f in range(frames):
-            write_openpose_json(d / f"{name}.{f:04d}.json", [kp[f, v]])
-    return calib, root / "pose", world
+    calib, pose = write_openpose_trial(root, cams, kp[:, :, None])  # one person per camera and frame
+    return calib, pose, world
 
 
 def _keypoints_run(calib: Path, pose: Path, out: Path, method: str) -> dict:

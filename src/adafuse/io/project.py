@@ -125,3 +125,29 @@ def find_project(path: str | Path) -> Project:
                                                                 else "")
         raise AdafuseError(f"{path} is a session of {len(trials)} trials ({names}); give one trial folder")
     return trials[0]
+
+
+def write_openpose_trial(root: str | Path, cams, people) -> tuple[Path, Path]:
+    """Write a trial as a Pose2Sim user has it: ``root/calib.toml`` and ``root/pose/<camera>_json/<camera>.NNNN.json``.
+
+    Args:
+        root: the trial folder (created).
+        cams: ``Cameras`` (V,) with names.
+        people: ``people[t][v]``: the (K, 3) detections (x, y, confidence) of frame t in camera v.
+
+    Returns:
+        (calibration path, pose folder).
+    """
+    from adafuse.io.calibration import save_calibration
+    from adafuse.io.keypoints import write_openpose_json
+
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    calib = root / "calib.toml"
+    save_calibration(cams, calib)
+    for v, name in enumerate(cams.names):
+        d = root / "pose" / f"{name}_json"
+        d.mkdir(parents=True, exist_ok=True)
+        for t, frame in enumerate(people):
+            write_openpose_json(d / f"{name}.{t:04d}.json", list(frame[v]))
+    return calib, root / "pose"

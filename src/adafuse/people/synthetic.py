@@ -262,16 +262,6 @@ def write_scene(root: str | Path, cams: Cameras, frames: list[Detections]) -> tu
     Returns:
         (calibration path, pose folder).
     """
-    from adafuse.io.calibration import save_calibration
-    from adafuse.io.keypoints import write_openpose_json
+    from adafuse.io.project import write_openpose_trial
 
-    root = Path(root)
-    root.mkdir(parents=True, exist_ok=True)
-    calib = root / "calib.toml"
-    save_calibration(cams, calib)
-    for v, name in enumerate(cams.names):
-        d = root / "pose" / f"{name}_json"
-        d.mkdir(parents=True, exist_ok=True)
-        for t, det in enumerate(frames):
-            write_openpose_json(d / f"{name}.{t:04d}.json", list(det.candidates[v]))
-    return calib, root / "pose"
+    return write_openpose_trial(root, cams, [det.candidates for det in frames])

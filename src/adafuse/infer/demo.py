@@ -22,6 +22,7 @@ from importlib import resources
 from pathlib import Path
 
 from adafuse.errors import AdafuseError
+from adafuse.io.atomic import write_text_atomic
 
 METHODS = ("nofuse", "heuristicfuse", "scorefuse", "ransac", "nofuse_weighted", "adafuse")
 
@@ -61,8 +62,13 @@ def main(args: argparse.Namespace) -> int:
     backbone, weight_net = shipped("backbone-cpu/model.pt"), shipped("fusion-cpu/weight_net.pt")
     quiet = ["--no-progress"] if args.quiet else []
     print(f"adafuse demo: 1/4 rendering {args.frames} frames x 8 views with occluders into {data}")
+    # rendered as the shipped backbone's training data was (config.data.LEGACY_RENDER): the newer look (left/right
+    # marks, anti-aliasing, varied light) is for the backbone that issue 16 trains, and costs the shipped one ~20 %
+    look = out / "render.toml"
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(look, '[render]\nmsaa = 0\nleft_right_marks = false\nlighting = "fixed"\n')
     rc = cli(["generate", "--out", str(data), "--frames", str(args.frames), "--seed", str(args.seed),
-              "--body", args.body, *quiet])
+              "--body", args.body, "--config", str(look), *quiet])
     if rc:
         return rc
     split = _split_with_frames(data)

@@ -94,9 +94,11 @@ PYEOF
 # 1. data: the occlusion-person rig and two other rigs (generalisation)
 DATA="$OUT/data/occlusion-person"
 "${ADAFUSE[@]}" generate --out "$DATA" --frames "$FRAMES" --seed 0 --rig occlusion-person --body "$BODY" \
+  --config "$ROOT/configs/render-legacy.toml" \
   --workers "$WORKERS" --stats
 for rig in "${OTHER_RIGS[@]}"; do
   "${ADAFUSE[@]}" generate --out "$OUT/data/$rig" --frames "$RIG_FRAMES" --seed 1 --rig "$rig" --body "$BODY" \
+    --config "$ROOT/configs/render-legacy.toml" \
     --workers "$WORKERS" --stats
 done
 

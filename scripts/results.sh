@@ -10,9 +10,9 @@
 # --min-views K: weight nets trained on random subsets of K..8 views per batch (`min_views = K`); outputs under
 # runs/exp-viewsK/ and docs/results-viewsK.*.
 # Needs the datasets (same seeds as scripts/reproduce.sh):
-#   adafuse generate --out runs/data/op-default --frames 2000 --seed 0 --size 256
-#   adafuse generate --out runs/data/ring4 --frames 400 --seed 1 --rig ring4
-#   adafuse generate --out runs/data/ring6 --frames 400 --seed 1 --rig ring6
+#   adafuse generate --out runs/data/op-default --frames 2000 --seed 0 --size 256 --config configs/render-legacy.toml
+#   adafuse generate --out runs/data/ring4 --frames 400 --seed 1 --rig ring4 --config configs/render-legacy.toml
+#   adafuse generate --out runs/data/ring6 --frames 400 --seed 1 --rig ring6 --config configs/render-legacy.toml
 # Every step resumes. Outputs: runs/exp/eval/{report.md,results.json,*.png}, copied to docs/results.* and docs/results/.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

@@ -25,17 +25,10 @@ import numpy as np
 import scipy
 from scipy.optimize import least_squares
 
+from make_geometry_golden import look_at  # the other golden generator's (both independent of adafuse)
+
 OUT = Path(__file__).with_name("triangulation_pixels.npz")
 SCALE_PX = 8.0
-
-
-def look_at(C: np.ndarray, target: np.ndarray) -> np.ndarray:
-    z = target - C
-    z /= np.linalg.norm(z)
-    x = np.cross(z, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.stack([x, y, z])
 
 
 def project(X, rvec, t, K, dist):

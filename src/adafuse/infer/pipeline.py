@@ -456,8 +456,7 @@ def video_candidates(run: Run, cfg: InferConfig, engine: Engine, warn: Callable,
 
     Returns:
         ``KeypointSequence`` over the reader's frames up to the last of ``run.indices`` (the others hold no
-        candidate), skeleton
-        ``"backbone"`` (the joints are already ``run.joint_names``).
+        candidate), skeleton ``"backbone"`` (the joints are already ``run.joint_names``).
     """
     reader, backbone, detector = run.reader, run.backbone, run.detector
     assert reader is not None and backbone is not None and detector is not None
